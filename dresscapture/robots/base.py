@@ -1,0 +1,356 @@
+"""The one backend protocol every robot backend implements.
+
+A backend is the pair of arms the tool works with: the MuJoCo twin (``robots.sim``), the real
+FR3 pair (``robots.franka``) or the synthetic motion source the recording tests use
+(``robots.synthetic``). Everything above the driver — the recording loop, keypoint capture,
+replay with its safety checks, the app — talks to this protocol only.
+
+Conventions
+-----------
+* Arms are numbered 0 and 1; arm 0 is the paper's "robot arm 1", the one the single-arm
+  baseline uses.
+* Every pose and position is in the shared world frame W, metres; each arm's base pose in W comes
+  from its :class:`ArmInfo` (calibration on the real pair, the scene on the twin).
+* ``RobotState.seq`` counts control cycles: it grows by exactly 1 per cycle, so a gap means cycles
+  whose state never reached the reader. ``RobotState.time`` is the backend's own clock in seconds
+  since ``connect()`` (the robot's clock on the real arms, simulated time on the twin).
+
+Usage::
+
+    with SimBackend(config) as robot:          # connect() ... stop() + close()
+        robot.set_mode(Mode.GUIDING)
+        for state in robot.drain(timeout=0.1):  # every control cycle since the last drain
+            ...
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Literal, Self
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dresscapture.errors import BackendError, NotConnectedError
+
+FloatArray = NDArray[np.float64]
+
+_log = logging.getLogger(__name__)
+
+#: Joints per FR3 arm.
+ARM_DOF = 7
+#: Number of arms of every backend.
+N_ARMS = 2
+
+
+class Mode(enum.Enum):
+    """What the arms are doing."""
+
+    IDLE = "idle"
+    """Connected, no controller commanding the arms."""
+    GUIDING = "guiding"
+    """Kinesthetic teaching: real arms are moved by hand (guiding mode or gravity-compensated
+    zero torque); the twin's arms follow the targets given to :meth:`Backend.guide`."""
+    HOLD = "hold"
+    """Hold the current pose under impedance control."""
+    FOLLOW = "follow"
+    """Executing a :class:`TimedPath` started by :meth:`Backend.follow`."""
+
+
+class Gripper(enum.Enum):
+    """Gripper commands."""
+
+    OPEN = "open"
+    GRASP = "grasp"
+
+
+@dataclass(frozen=True, slots=True)
+class ArmState:
+    """One arm at one control cycle.
+
+    Attributes
+    ----------
+    q, dq, tau : ndarray, shape (7,)
+        Joint positions (rad), velocities (rad/s) and measured torques (N m).
+    ee_pose : ndarray, shape (4, 4)
+        End-effector pose in world, ``T_world_ee`` (the FR3's ``O_T_EE`` composed with the
+        arm's base pose).
+    gripper_width : float
+        Distance between the fingers, metres.
+    """
+
+    q: FloatArray
+    dq: FloatArray
+    tau: FloatArray
+    ee_pose: FloatArray
+    gripper_width: float
+
+    @property
+    def ee_position(self) -> FloatArray:
+        """End-effector position in world, shape (3,)."""
+        return self.ee_pose[:3, 3]
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    """Both arms at one control cycle."""
+
+    seq: int
+    time: float
+    arms: tuple[ArmState, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class GarmentState:
+    """What the twin knows of the garment at one instant (real backends report none).
+
+    Attributes
+    ----------
+    time : float
+        Backend clock, seconds.
+    armscye : ndarray, shape (M, 3)
+        Points of the armscye ring in world, metres.
+    fell_off : bool
+        True once the garment no longer encircles the arm.
+    held : tuple of bool
+        Whether each gripper holds the cloth.
+    """
+
+    time: float
+    armscye: FloatArray
+    fell_off: bool
+    held: tuple[bool, ...]
+
+
+@dataclass(frozen=True)
+class ArmInfo:
+    """Identity and placement of one arm."""
+
+    name: str
+    """Operator-facing name, e.g. ``"left"``/``"right"`` or the robot's host name."""
+    base_pose: FloatArray
+    """``T_world_base``, shape (4, 4)."""
+    serial: str | None = None
+    """Robot serial number (real arms)."""
+    version: str | None = None
+    """Robot server / firmware version (real arms) or model version (twin)."""
+
+    def __post_init__(self) -> None:
+        pose = np.asarray(self.base_pose, dtype=np.float64)
+        if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
+            raise ValueError(f"base_pose of arm {self.name!r} must be a finite (4, 4) transform")
+        object.__setattr__(self, "base_pose", pose)
+
+
+@dataclass(frozen=True)
+class BackendInfo:
+    """What a backend is, recorded into every session's metadata."""
+
+    kind: Literal["sim", "real", "synthetic"]
+    control_rate_hz: float
+    arms: tuple[ArmInfo, ...]
+    library: str
+    """Driver library and version, e.g. ``"mujoco 3.3.0"`` or ``"franky 2.0.0"``."""
+    can_guide_by_targets: bool = False
+    """True when :meth:`Backend.guide` moves the arms (the twin's teleoperation and expert)."""
+    extra: Mapping[str, str] = field(default_factory=dict)
+    """Backend-specific facts worth recording (host names, scene parameters)."""
+
+
+@dataclass(frozen=True)
+class TimedPath:
+    """A time-parametrised Cartesian path for one or both arms.
+
+    Attributes
+    ----------
+    times : ndarray, shape (M,)
+        Seconds from the start of the motion; ``times[0] == 0``, strictly increasing.
+    positions : ndarray, shape (A, M, 3)
+        End-effector positions in world for each moving arm, metres.
+    arms : tuple of int
+        Which arm each of the ``A`` rows drives (``(0, 1)`` dual, ``(0,)`` single).
+    orientations : ndarray, shape (A, M, 4), optional
+        End-effector orientations as unit quaternions ``(w, x, y, z)``; ``None`` keeps each arm's
+        orientation at the start.
+    """
+
+    times: FloatArray
+    positions: FloatArray
+    arms: tuple[int, ...]
+    orientations: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        times = np.asarray(self.times, dtype=np.float64)
+        positions = np.asarray(self.positions, dtype=np.float64)
+        if times.ndim != 1 or times.size < 2:
+            raise ValueError(f"times must have shape (M,) with M >= 2, got {times.shape}")
+        if positions.ndim != 3 or positions.shape[1:] != (times.size, 3):
+            raise ValueError(
+                f"positions must have shape (A, {times.size}, 3), got {positions.shape}"
+            )
+        if len(self.arms) != positions.shape[0] or len(set(self.arms)) != len(self.arms):
+            raise ValueError(
+                f"arms {self.arms} must name each of the {positions.shape[0]} rows once"
+            )
+        if any(a not in range(N_ARMS) for a in self.arms):
+            raise ValueError(f"arms {self.arms} must be in 0..{N_ARMS - 1}")
+        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(positions))):
+            raise ValueError("times and positions must be finite")
+        if times[0] != 0.0 or np.any(np.diff(times) <= 0):
+            raise ValueError("times must start at 0 and increase strictly")
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "positions", positions)
+        if self.orientations is not None:
+            quats = np.asarray(self.orientations, dtype=np.float64)
+            if quats.shape != (*positions.shape[:2], 4):
+                raise ValueError(
+                    f"orientations must have shape {(*positions.shape[:2], 4)}, got {quats.shape}"
+                )
+            norms = np.linalg.norm(quats, axis=-1)
+            if not np.all(np.isfinite(quats)) or np.any(np.abs(norms - 1.0) > 1e-6):
+                raise ValueError("orientations must be finite unit quaternions (w, x, y, z)")
+            object.__setattr__(self, "orientations", quats)
+
+    @property
+    def duration(self) -> float:
+        """Planned duration, seconds."""
+        return float(self.times[-1])
+
+    def positions_of(self, arm: int) -> FloatArray:
+        """Positions of one arm, shape (M, 3); raises ``KeyError`` if the path does not move it."""
+        if arm not in self.arms:
+            raise KeyError(f"this path does not move arm {arm} (it moves {self.arms})")
+        return self.positions[self.arms.index(arm)]
+
+
+class Backend(ABC):
+    """Base of every backend. Use it as a context manager; ``__exit__`` stops and closes.
+
+    Subclasses implement the ``_``-free abstract methods; the base class provides the
+    context-manager behaviour and the connection guard.
+    """
+
+    @property
+    @abstractmethod
+    def info(self) -> BackendInfo:
+        """What this backend is (kind, control rate, arms)."""
+
+    @property
+    @abstractmethod
+    def connected(self) -> bool:
+        """True between a successful ``connect()`` and ``close()``."""
+
+    @property
+    @abstractmethod
+    def mode(self) -> Mode:
+        """The current mode."""
+
+    @abstractmethod
+    def connect(self) -> None:
+        """Open the connection (start the simulation); raise :class:`BackendError` if impossible."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop every motion and release the connection. Safe to call twice."""
+
+    @abstractmethod
+    def read_state(self) -> RobotState:
+        """The newest state of both arms."""
+
+    @abstractmethod
+    def drain(self, timeout: float = 0.1) -> list[RobotState]:
+        """Every state since the previous call, oldest first, one per control cycle.
+
+        Waits up to ``timeout`` seconds for at least one state. States the backend could not keep
+        (its buffer overflowed) show as gaps in ``seq``. Raises :class:`BackendError` if the robot
+        reported an error (a reflex, a lost connection) since the previous call.
+        """
+
+    @abstractmethod
+    def set_mode(self, mode: Mode) -> None:
+        """Switch to ``GUIDING``, ``HOLD`` or ``IDLE`` (``FOLLOW`` is entered by :meth:`follow`)."""
+
+    @abstractmethod
+    def follow(self, path: TimedPath) -> None:
+        """Start executing ``path`` on the arms it names; returns at once.
+
+        The path must start where the arms are (the caller plans the approach). Progress shows in
+        the states; :meth:`motion_finished` tells when it ended. Safety checks belong to the
+        caller (``dresscapture.replay``); the backend only refuses what it cannot execute.
+        """
+
+    @abstractmethod
+    def motion_finished(self) -> bool:
+        """True when no path is executing (it finished, was stopped, or failed)."""
+
+    @abstractmethod
+    def stop(self) -> None:
+        """Halt every arm now and switch to ``HOLD`` (``IDLE`` if holding is impossible).
+
+        Must reach both arms within one control cycle; safe to call at any time, repeatedly.
+        """
+
+    @abstractmethod
+    def gripper(self, arm: int, command: Gripper) -> bool:
+        """Open or grasp with one arm's gripper; True when it ended as asked."""
+
+    def guide(self, targets: Mapping[int, ArrayLike]) -> None:
+        """Set guiding targets (world positions, shape (3,), per arm) in ``GUIDING`` mode.
+
+        Only backends whose arms have no human hand on them (the twin) support this; the real
+        arms are guided by hand.
+        """
+        raise BackendError(
+            f"the {self.info.kind} backend is guided by hand, not by targets; "
+            "move the arms physically in guiding mode"
+        )
+
+    def garment_state(self) -> GarmentState | None:
+        """The garment's state when the backend simulates one (the twin), else ``None``."""
+        return None
+
+    def recover(self) -> None:  # noqa: B027 - optional hook, a no-op where there is nothing to clear
+        """Clear a robot error (e.g. after a reflex) so motion can resume; no-op by default."""
+
+    def require_connected(self) -> None:
+        """Raise :class:`NotConnectedError` unless connected."""
+        if not self.connected:
+            raise NotConnectedError(
+                f"the {self.info.kind} backend is not connected; call connect() "
+                "(or use it in a with-block) first"
+            )
+
+    def __enter__(self) -> Self:
+        self.connect()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        # Stop and close even when leaving because of an error, and never replace that error:
+        # a failure while cleaning up is logged, and the original exception propagates.
+        try:
+            if self.connected:
+                self.stop()
+        except Exception:
+            if exc is None:
+                raise
+            _log.exception(
+                "stop() failed while leaving after %s",
+                exc_type.__name__ if exc_type else "an error",
+            )
+        finally:
+            try:
+                self.close()
+            except Exception:
+                if exc is None:
+                    raise
+                _log.exception("close() failed while leaving after an error")
