@@ -6,4 +6,4 @@ import argparse
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add the ``demo-synthetic`` command (filled in with the policy)."""
+    """Add the ``demo-synthetic`` command (not implemented yet: adds nothing)."""

@@ -1,0 +1,9 @@
+"""``dresscapture train``: train the bimanual policy from the kept sessions of a store."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add this module's command (not implemented yet: adds nothing)."""
