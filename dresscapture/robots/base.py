@@ -31,7 +31,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import Literal, Self
+from typing import Literal, Protocol, Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -226,6 +226,19 @@ class TimedPath:
         if arm not in self.arms:
             raise KeyError(f"this path does not move arm {arm} (it moves {self.arms})")
         return self.positions[self.arms.index(arm)]
+
+
+class Driver(Protocol):
+    """Something that moves a target-guided backend's arms in ``GUIDING`` mode.
+
+    The twin's scripted expert and keyboard/mouse teleoperation are drivers; the recording loop
+    calls :meth:`step` with the newest state after each drain and passes the targets it returns to
+    :meth:`Backend.guide`. Real arms are guided by hand and need no driver.
+    """
+
+    def step(self, state: RobotState) -> Mapping[int, FloatArray] | None:
+        """Guiding targets per arm (world positions, shape (3,)), or ``None`` when finished."""
+        ...
 
 
 class Backend(ABC):
