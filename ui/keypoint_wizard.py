@@ -1,0 +1,249 @@
+"""The keypoint wizard: wrist → elbow → shoulder, then ψ and the dressing frame.
+
+The operator brings an end effector to each keypoint and presses *Capture* (or K). The point is
+read through ``read_point`` — the arm's current end-effector position in world — so the wizard
+works the same on the real arms (moved by hand) and on the twin (teleoperated). Once the three
+exist the frame is built by :meth:`DressingFrame.from_keypoints`; if it refuses them
+(:class:`GeometryError`), the reason is shown and the last point must be captured again.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pyqtgraph as pg
+from numpy.typing import NDArray
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from dresscapture.errors import GeometryError
+from dresscapture.geometry import DressingFrame
+from ui import style
+from ui.tasks import describe_error
+
+FloatArray = NDArray[np.float64]
+KEYPOINTS = ("wrist", "elbow", "shoulder")
+PointSource = Callable[[], FloatArray]
+
+
+class FrameDrawing(pg.PlotWidget):
+    """The arm and its dressing frame, drawn in the arm's plane (frame x right, y up)."""
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.setMenuEnabled(False)
+        self.setAspectLocked(True)
+        self.hideButtons()
+        self.setLabel("bottom", "frame x (cm)")
+        self.setLabel("left", "frame y (cm)")
+        self.showGrid(x=True, y=True, alpha=0.2)
+        self.setMinimumHeight(200)
+        self._items: list[pg.GraphicsObject] = []
+
+    def clear_frame(self) -> None:
+        for item in self._items:
+            self.removeItem(item)
+        self._items = []
+
+    def show_frame(self, frame: DressingFrame) -> None:
+        """Draw keypoints, the frame's x/y axes, the φ directions and ψ, in centimetres."""
+        self.clear_frame()
+        pts = frame.transform_world_to_frame(np.stack([frame.wrist, frame.elbow, frame.shoulder]))
+        xy = 100.0 * pts[:, :2]
+        arm = pg.PlotDataItem(
+            xy[:, 0], xy[:, 1], pen=pg.mkPen("#444444", width=3), symbol="o", symbolSize=9
+        )
+        self._add(arm)
+        for name, (x, y) in zip(KEYPOINTS, xy, strict=True):
+            self._add_text(name, x, y, anchor=(0.5, -0.4))
+        scale = float(np.linalg.norm(xy[1])) or 1.0
+        for axis, colour, label in (((1.0, 0.0), "#c62828", "x"), ((0.0, 1.0), "#2e7d32", "y")):
+            end = np.array(axis) * 0.6 * scale
+            self._add(pg.PlotDataItem([0, end[0]], [0, end[1]], pen=pg.mkPen(colour, width=2)))
+            self._add_text(label, end[0], end[1], colour=colour, anchor=(0.5, 0.5))
+        for phi_deg in (90, 45, 0, -45, -90):
+            phi = np.deg2rad(phi_deg)
+            ray = 1.15 * scale * np.array([np.cos(phi), np.sin(phi)])
+            self._add(
+                pg.PlotDataItem(
+                    [0, ray[0]],
+                    [0, ray[1]],
+                    pen=pg.mkPen("#9e9e9e", width=1, style=QtCore.Qt.PenStyle.DashLine),
+                )
+            )
+            self._add_text(f"φ={phi_deg:+d}°", ray[0], ray[1], colour="#616161", anchor=(0, 0.5))
+        self._add_text("O", 0.0, 0.0, anchor=(1.2, 0.0))
+        self._add_text(
+            f"ψ = {np.rad2deg(frame.psi):.1f}°", xy[1, 0], xy[1, 1], anchor=(-0.15, 1.4), bold=True
+        )
+        self.autoRange(padding=0.15)
+
+    def _add(self, item: pg.GraphicsObject) -> None:
+        self.addItem(item)
+        self._items.append(item)
+
+    def _add_text(
+        self,
+        text: str,
+        x: float,
+        y: float,
+        colour: str = "#222222",
+        anchor: tuple[float, float] = (0.5, 0.5),
+        bold: bool = False,
+    ) -> None:
+        item = pg.TextItem(text, color=colour, anchor=anchor)
+        if bold:
+            font = QtGui.QFont()
+            font.setBold(True)
+            font.setPointSize(11)
+            item.setFont(font)
+        item.setPos(float(x), float(y))
+        self._add(item)
+
+
+class KeypointWizard(QtWidgets.QGroupBox):
+    """Capture the three keypoints in order; emits :attr:`frame_ready` with the frame."""
+
+    frame_ready = QtCore.Signal(object)  # DressingFrame
+    frame_cleared = QtCore.Signal()
+    arm_changed = QtCore.Signal(int)  # which arm measures
+
+    def __init__(
+        self, read_point: PointSource | None = None, parent: QtWidgets.QWidget | None = None
+    ) -> None:
+        super().__init__("Arm keypoints", parent)
+        self._read_point = read_point
+        self._points: list[FloatArray] = []
+        self.frame: DressingFrame | None = None
+
+        self.arm_choice = QtWidgets.QComboBox()
+        self.arm_choice.addItems([f"touch with {name}" for name in style.ARM_NAMES])
+        self.arm_choice.currentIndexChanged.connect(self.arm_changed)
+        self.capture_button = QtWidgets.QPushButton()
+        self.capture_button.setObjectName("primaryButton")
+        self.capture_button.clicked.connect(self.capture)
+        self.undo_button = QtWidgets.QPushButton("Back")
+        self.undo_button.clicked.connect(self.undo)
+        self.restart_button = QtWidgets.QPushButton("Start over")
+        self.restart_button.clicked.connect(self.restart)
+        self.rows = {name: QtWidgets.QLabel("—") for name in KEYPOINTS}
+        self.psi_label = QtWidgets.QLabel("ψ —")
+        self.psi_label.setObjectName("bigValue")
+        self.message = QtWidgets.QLabel()
+        self.message.setWordWrap(True)
+        self.drawing = FrameDrawing()
+
+        grid = QtWidgets.QFormLayout()
+        for name, label in self.rows.items():
+            label.setTextInteractionFlags(QtCore.Qt.TextInteractionFlag.TextSelectableByMouse)
+            grid.addRow(f"{name}:", label)
+        buttons = QtWidgets.QHBoxLayout()
+        buttons.addWidget(self.capture_button, 2)
+        buttons.addWidget(self.undo_button, 1)
+        buttons.addWidget(self.restart_button, 1)
+        layout = QtWidgets.QVBoxLayout(self)
+        layout.addWidget(self.arm_choice)
+        layout.addLayout(grid)
+        layout.addLayout(buttons)
+        layout.addWidget(self.message)
+        layout.addWidget(self.psi_label)
+        layout.addWidget(self.drawing, 1)
+        self._update()
+
+    @property
+    def arm(self) -> int:
+        """The arm whose end effector touches the keypoints (0 or 1)."""
+        return self.arm_choice.currentIndex()
+
+    @property
+    def step(self) -> int:
+        """Index of the next keypoint to capture (3 when all are captured)."""
+        return len(self._points)
+
+    def set_source(self, read_point: PointSource | None) -> None:
+        """Where captured points come from (``None`` disables capturing)."""
+        self._read_point = read_point
+        self._update()
+
+    def set_keypoints(self, wrist: FloatArray, elbow: FloatArray, shoulder: FloatArray) -> bool:
+        """Use keypoints captured elsewhere (e.g. a session's); False if they were refused."""
+        self._points = [np.asarray(p, dtype=np.float64) for p in (wrist, elbow, shoulder)]
+        return self._build()
+
+    @QtCore.Slot()
+    def capture(self) -> None:
+        """Capture the current keypoint from ``read_point``."""
+        if self._read_point is None or self.step >= len(KEYPOINTS):
+            return
+        try:
+            point = np.asarray(self._read_point(), dtype=np.float64).reshape(3)
+        except Exception as error:
+            self._show_message(f"Could not read the end effector: {describe_error(error)}", True)
+            return
+        self._points.append(point)
+        if self.step < len(KEYPOINTS):
+            self._show_message(f"{KEYPOINTS[self.step - 1]} captured.", False)
+            self._update()
+        else:
+            self._build()
+
+    @QtCore.Slot()
+    def undo(self) -> None:
+        if self._points:
+            self._points.pop()
+            self._discard_frame()
+            self._show_message("", False)
+            self._update()
+
+    @QtCore.Slot()
+    def restart(self) -> None:
+        self._points = []
+        self._discard_frame()
+        self._show_message("", False)
+        self._update()
+
+    def _build(self) -> bool:
+        try:
+            frame = DressingFrame.from_keypoints(*self._points)
+        except GeometryError as error:
+            refused = KEYPOINTS[len(self._points) - 1]
+            self._points.pop()
+            self._discard_frame()
+            self._show_message(f"Refused the {refused}: {error}", True)
+            self._update()
+            return False
+        self.frame = frame
+        self.drawing.show_frame(frame)
+        self._show_message("Dressing frame ready.", False)
+        self._update()
+        self.frame_ready.emit(frame)
+        return True
+
+    def _discard_frame(self) -> None:
+        if self.frame is not None:
+            self.frame = None
+            self.drawing.clear_frame()
+            self.frame_cleared.emit()
+
+    def _show_message(self, text: str, error: bool) -> None:
+        self.message.setText(text)
+        colour = style.ERROR_COLOR if error else style.OK_COLOR
+        self.message.setStyleSheet(f"color: {colour};")
+
+    def _update(self) -> None:
+        for i, name in enumerate(KEYPOINTS):
+            if i < len(self._points):
+                mm = 1000.0 * self._points[i]
+                text = f"({mm[0]:.0f}, {mm[1]:.0f}, {mm[2]:.0f}) mm"
+            else:
+                text = "← next" if i == self.step else "—"
+            self.rows[name].setText(text)
+        done = self.step >= len(KEYPOINTS)
+        self.capture_button.setText(
+            "All captured" if done else f"Capture {KEYPOINTS[self.step]} [K]"
+        )
+        self.capture_button.setEnabled(not done and self._read_point is not None)
+        self.undo_button.setEnabled(bool(self._points))
+        self.psi_label.setText(
+            f"ψ = {np.rad2deg(self.frame.psi):.1f}°" if self.frame is not None else "ψ —"
+        )

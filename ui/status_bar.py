@@ -1,0 +1,100 @@
+"""The backend status bar: connection, control rate, dropped samples, disk space, session store."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from PySide6 import QtCore, QtWidgets
+
+from dresscapture.robots.base import BackendInfo
+
+#: Below this much free space in the session store the disk label turns red.
+LOW_DISK_BYTES = 2 * 1024**3
+
+
+def _format_bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if n < 1024 or unit == "TiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    raise AssertionError("unreachable")
+
+
+class BackendStatusBar(QtWidgets.QStatusBar):
+    """Permanent labels at the bottom of the window; each setter updates one of them."""
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.setSizeGripEnabled(False)
+        self.connection = QtWidgets.QLabel("no backend")
+        self.rate = QtWidgets.QLabel("control rate —")
+        self.dropped = QtWidgets.QLabel("dropped —")
+        self.disk = QtWidgets.QLabel("disk —")
+        self.store = QtWidgets.QLabel("store —")
+        for label in (self.connection, self.rate, self.dropped, self.disk, self.store):
+            self.addPermanentWidget(label)
+        self._store_path: Path | None = None
+        self._nominal_hz: float | None = None
+        self._disk_timer = QtCore.QTimer(self)
+        self._disk_timer.setInterval(2000)
+        self._disk_timer.timeout.connect(self.refresh_disk)
+        self._disk_timer.start()
+
+    def set_backend(self, info: BackendInfo | None, connected: bool) -> None:
+        """Show which backend is in use and whether it is connected."""
+        if info is None:
+            self._set(self.connection, "no backend", bad=True)
+            self._nominal_hz = None
+            self.rate.setText("control rate —")
+            return
+        kind = {"sim": "MuJoCo twin", "real": "FR3 pair", "synthetic": "synthetic"}[info.kind]
+        state = "connected" if connected else "disconnected"
+        self._set(self.connection, f"● {kind} {state}", bad=not connected)
+        self.connection.setToolTip(info.library)
+        self._nominal_hz = info.control_rate_hz
+        self.rate.setText(f"control rate {info.control_rate_hz:.0f} Hz (nominal)")
+
+    def set_capture(self, samples: int, dropped: int, max_gap_s: float, elapsed_s: float) -> None:
+        """Show the measured control rate and dropped samples of the running recording."""
+        if elapsed_s > 0 and samples > 0:
+            measured = samples / elapsed_s
+            nominal = f" / {self._nominal_hz:.0f}" if self._nominal_hz else ""
+            self.rate.setText(f"control rate {measured:.0f}{nominal} Hz")
+        self._set(
+            self.dropped,
+            f"dropped {dropped} · max gap {max_gap_s * 1000:.1f} ms",
+            bad=dropped > 0,
+        )
+
+    def set_store(self, path: Path | None) -> None:
+        """Show the session store in use and its free disk space."""
+        self._store_path = path
+        if path is None:
+            self.store.setText("store —")
+        else:
+            self.store.setText(f"store {path}")
+            self.store.setToolTip(str(Path(path).resolve()))
+        self.refresh_disk()
+
+    @QtCore.Slot()
+    def refresh_disk(self) -> None:
+        """Re-read the free space of the store's file system (also every 2 s)."""
+        if self._store_path is None:
+            self.disk.setText("disk —")
+            return
+        try:
+            free = shutil.disk_usage(self._store_path).free
+        except OSError as error:
+            self._set(self.disk, f"disk unreadable: {error.strerror}", bad=True)
+            return
+        self._set(self.disk, f"disk {_format_bytes(free)} free", bad=free < LOW_DISK_BYTES)
+
+    @staticmethod
+    def _set(label: QtWidgets.QLabel, text: str, bad: bool) -> None:
+        label.setText(text)
+        name = "statusBad" if bad else ""
+        if label.objectName() != name:
+            label.setObjectName(name)
+            label.style().unpolish(label)
+            label.style().polish(label)
