@@ -20,7 +20,7 @@ ERROR_COLOR = "#b3261e"
 OK_COLOR = "#1b7f3b"
 
 
-def arm_pen(arm: int, width: float = 1.5) -> QtGui.QPen:
+def arm_pen(arm: int, width: float = 1.0) -> QtGui.QPen:
     return pg.mkPen(ARM_COLORS[arm], width=width)
 
 

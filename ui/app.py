@@ -1,0 +1,72 @@
+"""Starting the app: ``dresscapture gui [--backend sim|real] [--store DIR]``.
+
+Nothing is built at import time: :func:`run` makes the ``QApplication``, styles it, opens the
+main window and runs the event loop. Exceptions that reach the event loop (a bug in a slot) are
+shown in the window and logged instead of killing the app or vanishing.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from types import TracebackType
+
+from PySide6 import QtCore, QtWidgets
+
+from ui import style
+from ui.main_window import AppConfig, MainWindow
+from ui.tasks import describe_error
+
+_log = logging.getLogger(__name__)
+
+
+def install_exception_hook(window: MainWindow) -> None:
+    """Route uncaught exceptions of the GUI thread to the window's error banner."""
+
+    def hook(kind: type[BaseException], error: BaseException, tb: TracebackType | None) -> None:
+        _log.error("uncaught exception", exc_info=(kind, error, tb))
+        if isinstance(error, KeyboardInterrupt):
+            QtWidgets.QApplication.quit()
+            return
+        window.errors.show_error(describe_error(error))
+
+    sys.excepthook = hook
+
+
+def make_application(argv: Sequence[str] | None = None) -> QtWidgets.QApplication:
+    """The app's ``QApplication`` (the existing one if there is one), styled."""
+    existing = QtWidgets.QApplication.instance()
+    app = existing if isinstance(existing, QtWidgets.QApplication) else None
+    if app is None:
+        app = QtWidgets.QApplication(list(argv or sys.argv[:1]))
+    app.setApplicationName("dresscapture")
+    app.setOrganizationName("dresscapture")
+    style.apply(app)
+    return app
+
+
+def run(config: AppConfig, argv: Sequence[str] | None = None) -> int:
+    """Open the main window with ``config`` and run until it closes; returns the exit status."""
+    app = make_application(argv)
+    window = MainWindow(config)
+    install_exception_hook(window)
+    # Let Ctrl+C in the terminal close the window (and with it finish any recording cleanly).
+    signal.signal(signal.SIGINT, lambda *_: window.close())
+    heartbeat = QtCore.QTimer()
+    heartbeat.start(200)  # wakes the interpreter so the SIGINT handler runs
+    heartbeat.timeout.connect(lambda: None)
+    window.show()
+    window.start()
+    status = app.exec()
+    sys.excepthook = sys.__excepthook__
+    return int(status)
+
+
+def default_store() -> Path:
+    """The session store used when none is given: ``$DRESSCAPTURE_STORE`` or ``./sessions``."""
+    import os
+
+    return Path(os.environ.get("DRESSCAPTURE_STORE", "sessions"))

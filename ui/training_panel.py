@@ -1,0 +1,331 @@
+"""One-click retraining: runs off the GUI thread with progress and cancel, then shows the result.
+
+The panel runs a training function (the same one ``dresscapture train`` calls) in a
+:class:`~ui.tasks.Task`; it never fits anything itself. When a policy arrives it draws the BIC
+sweep of each GMM with the chosen K, the GMR mean ±2σ over the demonstrations at a chosen elbow
+angle, and r / θ against (φ, ψ) as heat maps — all by querying the policy's own GMRs.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from PySide6 import QtCore, QtWidgets
+
+from dresscapture.policy import BimanualPolicy, Demonstration
+from ui.tasks import Report, Task
+from ui.training_plots import BicPlots, BicSweep, CurvePanel, HeatMap, HeatMaps, MeanBandPlots
+
+FloatArray = NDArray[np.float64]
+DEG = 180.0 / np.pi
+
+
+@dataclass(frozen=True)
+class TrainingOutcome:
+    """What a training run hands back to the app."""
+
+    policy: BimanualPolicy
+    demonstrations: Sequence[Demonstration]
+    path: Path | None = None
+    """Where the policy was saved (it is the active one from now on)."""
+
+
+TrainFunction = Callable[[Callable[[str, float], None], threading.Event, bool], TrainingOutcome]
+"""``train(progress, cancel, held_out)``: ``progress(message, fraction)`` as the policy reports
+it; ``held_out`` asks for the leave-one-demonstration-out error per K as well."""
+
+_GMM_TITLES = {
+    "gmm1": "GMM1 (ψ, φ1) → (r1, θ1)",
+    "gmm2": "GMM2 (ψ, φ2) → (r2, θ2)",
+    "gmm3": "GMM3 (ψ, φ1) → φ2",
+}
+
+
+def bic_sweeps(policy: BimanualPolicy) -> list[BicSweep]:
+    """The policy's training report as one :class:`BicSweep` per GMM (held-out error in mm)."""
+    sweeps = []
+    for model in policy.report.models:
+        held = None if model.held_out is None else {k: 1e3 * v for k, v in model.held_out.items()}
+        sweeps.append(
+            BicSweep(_GMM_TITLES.get(model.name, model.name), model.bic, model.chosen_k, held)
+        )
+    return sweeps
+
+
+def _demo_series(demo: Demonstration, max_points: int = 400) -> FloatArray:
+    """``(2, M, 3)`` r, θ, φ of both arms in the demo's frame, thinned to ``max_points``."""
+    step = max(1, demo.arm1.shape[0] // max_points)
+    return np.stack([demo.frame.to_spherical(arm[::step]) for arm in (demo.arm1, demo.arm2)])
+
+
+def mean_band_panels(
+    policy: BimanualPolicy, demos: Sequence[Demonstration], psi: float, n: int = 181
+) -> list[CurvePanel]:
+    """Mean ±2σ of the three GMRs at elbow angle ``psi`` (rad), with every demonstration."""
+    series = [_demo_series(d) for d in demos]
+    phi = np.linspace(np.pi / 2, -np.pi / 2, n)
+    query = np.column_stack([np.full(n, psi), phi])
+    gmrs = policy.gmrs
+    m1, c1 = gmrs["gmm1"].predict(query)
+    m2, c2 = gmrs["gmm2"].predict(query)
+    m3, c3 = gmrs["gmm3"].predict(query)
+    s1, s2, s3 = (np.sqrt(np.diagonal(c, axis1=1, axis2=2)) for c in (c1, c2, c3))
+    x = phi * DEG
+    panels = []
+    for arm, mean, std in ((0, m1, s1), (1, m2, s2)):
+        i = arm + 1
+        demo_r = [(s[arm, :, 2] * DEG, s[arm, :, 0] * 100) for s in series]
+        demo_t = [(s[arm, :, 2] * DEG, s[arm, :, 1] * DEG) for s in series]
+        panels.append(
+            CurvePanel(
+                f"r{i} over φ{i}",
+                f"φ{i} (deg)",
+                f"r{i} (cm)",
+                demo_r,
+                x,
+                mean[:, 0] * 100,
+                std[:, 0] * 100,
+                arm,
+            )
+        )
+        panels.append(
+            CurvePanel(
+                f"θ{i} over φ{i}",
+                f"φ{i} (deg)",
+                f"θ{i} (deg)",
+                demo_t,
+                x,
+                mean[:, 1] * DEG,
+                std[:, 1] * DEG,
+                arm,
+            )
+        )
+    demo_p = [(s[0, :, 2] * DEG, s[1, :, 2] * DEG) for s in series]
+    panels.insert(
+        2,
+        CurvePanel(
+            "φ2 over φ1 (arm coupling)",
+            "φ1 (deg)",
+            "φ2 (deg)",
+            demo_p,
+            x,
+            m3[:, 0] * DEG,
+            s3[:, 0] * DEG,
+            1,
+        ),
+    )
+    return panels
+
+
+def heat_maps(policy: BimanualPolicy, n_phi: int = 91, n_psi: int = 41) -> list[HeatMap]:
+    """r and θ of both arms over a (φ, ψ) grid covering the trained ψ range ±5°."""
+    lo, hi = policy.psi_range
+    margin = np.deg2rad(5.0)
+    psi = np.linspace(lo - margin, hi + margin, n_psi)
+    phi = np.linspace(-np.pi / 2, np.pi / 2, n_phi)
+    grid_psi, grid_phi = np.meshgrid(psi, phi, indexing="ij")
+    query = np.column_stack([grid_psi.ravel(), grid_phi.ravel()])
+    maps = []
+    trained = (lo * DEG, hi * DEG)
+    for i, name in ((1, "gmm1"), (2, "gmm2")):
+        mean, _ = policy.gmrs[name].predict(query)
+        r = mean[:, 0].reshape(n_psi, n_phi) * 100
+        theta = mean[:, 1].reshape(n_psi, n_phi) * DEG
+        axis = f"φ{i} (deg)"
+        for title, unit, values in ((f"r{i}", "cm", r), (f"θ{i}", "deg", theta)):
+            maps.append(
+                HeatMap(
+                    f"{title}(φ{i}, ψ) — dashed: trained ψ range",
+                    unit,
+                    phi * DEG,
+                    psi * DEG,
+                    values,
+                    trained,
+                    axis,
+                )
+            )
+    return maps
+
+
+class TrainingPanel(QtWidgets.QWidget):
+    """Retrain button, progress, cancel, and the plots of the active policy."""
+
+    policy_changed = QtCore.Signal(object)  # TrainingOutcome
+    failed = QtCore.Signal(str)
+
+    def __init__(
+        self, train: TrainFunction | None = None, parent: QtWidgets.QWidget | None = None
+    ) -> None:
+        super().__init__(parent)
+        self._train = train
+        self._task: Task | None = None
+        self._busy = False
+        self.outcome: TrainingOutcome | None = None
+
+        self.train_button = QtWidgets.QPushButton("Retrain from kept sessions")
+        self.train_button.setObjectName("primaryButton")
+        self.train_button.clicked.connect(self.start_training)
+        self.cancel_button = QtWidgets.QPushButton("Cancel")
+        self.cancel_button.clicked.connect(self.cancel)
+        self.cancel_button.setEnabled(False)
+        self.held_out = QtWidgets.QCheckBox("held-out error per K (slower)")
+        self.held_out.setChecked(True)
+        self.held_out.setToolTip(
+            "Also compute the leave-one-demonstration-out error for every K, to see when a "
+            "smaller model is as good as the one BIC picks"
+        )
+        self.progress = QtWidgets.QProgressBar()
+        self.progress.setRange(0, 1000)
+        self.progress.setTextVisible(True)
+        self.progress.setFormat("idle")
+        self.summary = QtWidgets.QLabel(
+            "No policy yet: record and keep demonstrations, then retrain."
+        )
+        self.summary.setWordWrap(True)
+        self.summary.setObjectName("hint")
+        self.psi_slider = QtWidgets.QSlider(QtCore.Qt.Orientation.Horizontal)
+        self.psi_slider.setEnabled(False)
+        self.psi_slider.valueChanged.connect(self._psi_moved)
+        self.psi_label = QtWidgets.QLabel("ψ —")
+
+        self.bic = BicPlots()
+        self.bands = MeanBandPlots()
+        self.maps = HeatMaps()
+        results = QtWidgets.QTabWidget()
+        bands_page = QtWidgets.QWidget()
+        bands_layout = QtWidgets.QVBoxLayout(bands_page)
+        slider_row = QtWidgets.QHBoxLayout()
+        slider_row.addWidget(QtWidgets.QLabel("GMR at elbow angle"))
+        slider_row.addWidget(self.psi_slider, 1)
+        slider_row.addWidget(self.psi_label)
+        bands_layout.addLayout(slider_row)
+        bands_layout.addWidget(self.bands, 1)
+        results.addTab(bands_page, "GMR mean ±2σ over the demonstrations")
+        results.addTab(self.maps, "r and θ over (φ, ψ)")
+        self.results = results
+
+        top = QtWidgets.QHBoxLayout()
+        top.addWidget(self.train_button)
+        top.addWidget(self.cancel_button)
+        top.addWidget(self.held_out)
+        top.addWidget(self.progress, 1)
+        splitter = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical)
+        splitter.addWidget(self.bic)
+        splitter.addWidget(results)
+        splitter.setStretchFactor(0, 2)
+        splitter.setStretchFactor(1, 3)
+        layout = QtWidgets.QVBoxLayout(self)
+        layout.addLayout(top)
+        layout.addWidget(self.summary)
+        layout.addWidget(splitter, 1)
+        self.set_train_function(train)
+
+    @property
+    def training(self) -> bool:
+        """True from the start of a run until its result (or error, or cancel) was shown."""
+        return self._busy
+
+    def set_train_function(self, train: TrainFunction | None) -> None:
+        self._train = train
+        self.train_button.setEnabled(train is not None and not self.training)
+
+    @QtCore.Slot()
+    def start_training(self) -> None:
+        """Run the training function in the background (one run at a time)."""
+        if self._train is None or self.training:
+            return
+        train, held_out = self._train, self.held_out.isChecked()
+
+        def work(report: Report, cancel: threading.Event) -> TrainingOutcome:
+            return train(lambda message, fraction: report(fraction, message), cancel, held_out)
+
+        task = Task("train", work, self)
+        task.progress.connect(self._on_progress)
+        task.done.connect(self._on_done)
+        task.failed.connect(self._on_failed)
+        task.cancelled.connect(self._on_cancelled)
+        self._task = task
+        self._busy = True
+        self.train_button.setEnabled(False)
+        self.cancel_button.setEnabled(True)
+        self.progress.setValue(0)
+        self.progress.setFormat("starting…")
+        task.start()
+
+    @QtCore.Slot()
+    def cancel(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            self.progress.setFormat("cancelling…")
+
+    def wait(self, timeout_s: float = 30.0) -> bool:
+        """Wait for a running training to end (closing the window, tests)."""
+        return self._task is None or self._task.wait(timeout_s)
+
+    @QtCore.Slot(float, str)
+    def _on_progress(self, fraction: float, message: str) -> None:
+        self.progress.setValue(round(1000 * min(max(fraction, 0.0), 1.0)))
+        self.progress.setFormat(f"{message} — %p%")
+
+    def _end_task(self, text: str) -> None:
+        self._busy = False
+        self.train_button.setEnabled(self._train is not None)
+        self.cancel_button.setEnabled(False)
+        self.progress.setFormat(text)
+
+    @QtCore.Slot(object)
+    def _on_done(self, outcome: TrainingOutcome) -> None:
+        self.progress.setValue(1000)
+        self._end_task("trained")
+        self.show_outcome(outcome)
+        self.policy_changed.emit(outcome)
+
+    @QtCore.Slot(str)
+    def _on_failed(self, message: str) -> None:
+        self.progress.setValue(0)
+        self._end_task("training failed")
+        self.failed.emit(f"Training failed: {message}")
+
+    @QtCore.Slot()
+    def _on_cancelled(self) -> None:
+        self.progress.setValue(0)
+        self._end_task("cancelled — the previous policy is still active")
+
+    def show_outcome(self, outcome: TrainingOutcome) -> None:
+        """Draw a policy and the demonstrations it was trained on."""
+        self.outcome = outcome
+        policy = outcome.policy
+        report = policy.report
+        self.bic.show_sweeps(bic_sweeps(policy))
+        self.maps.show_maps(heat_maps(policy))
+        lo, hi = (round(v * DEG * 10) for v in policy.psi_range)
+        self.psi_slider.blockSignals(True)
+        self.psi_slider.setRange(lo, hi)
+        self.psi_slider.setValue((lo + hi) // 2)
+        self.psi_slider.blockSignals(False)
+        self.psi_slider.setEnabled(True)
+        self._psi_moved(self.psi_slider.value())
+        ks = ", ".join(f"{m.name.upper()} K = {m.chosen_k}" for m in report.models)
+        where = f" · saved as {outcome.path}" if outcome.path else ""
+        self.summary.setText(
+            f"Active policy: {len(report.demonstrations)} demonstrations, ψ "
+            f"{policy.psi_range[0] * DEG:.1f}–{policy.psi_range[1] * DEG:.1f}°, {ks} "
+            f"(selection by {report.selection}, seed {report.seed}, {report.trained_at}){where}"
+        )
+
+    @QtCore.Slot(int)
+    def _psi_moved(self, tenths: int) -> None:
+        psi_deg = tenths / 10.0
+        self.psi_label.setText(f"ψ = {psi_deg:.1f}°")
+        if self.outcome is not None:
+            outcome = self.outcome
+            self.bands.show_panels(
+                mean_band_panels(outcome.policy, outcome.demonstrations, psi_deg / DEG),
+                [d.psi * DEG for d in outcome.policy.report.demonstrations],
+                psi_deg,
+            )
