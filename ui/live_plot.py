@@ -89,12 +89,13 @@ class LivePlot(QtWidgets.QWidget):
                 plot.setLabel("bottom", "time before the newest sample (s)")
             if row > 0:
                 plot.setXLink(self.plots[0])
+            if row == 0:
+                legend = plot.addLegend(offset=(-10, 5), colCount=2)
+                legend.setLabelTextSize("9pt")
             for arm in range(2):
                 self.curves.append(plot.plot(pen=style.arm_pen(arm), name=style.ARM_NAMES[arm]))
             self.plots.append(plot)
             self._ranges.append(initial)
-        legend = self.plots[0].addLegend(offset=(-10, 5), colCount=2)
-        legend.setLabelTextSize("9pt")
         self.set_window(window_s)
 
         layout = QtWidgets.QVBoxLayout(self)

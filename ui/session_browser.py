@@ -1,0 +1,377 @@
+"""The session browser: filter the store, open a session's curves, annotate, discard/restore.
+
+Listing, reading and annotating are the store's own functions (the ones ``dresscapture
+sessions list|show|annotate|discard|restore`` call); listing and reading run off the GUI thread.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+from numpy.typing import NDArray
+from PySide6 import QtCore, QtWidgets
+
+from dresscapture.session.annotations import OUTCOMES
+from dresscapture.session.index import SessionEntry
+from dresscapture.session.reader import Event, Session, read_session
+from dresscapture.session.records import EventKind
+from dresscapture.session.store import Listing, SessionFilter, SessionStore
+from ui.session_curves import SessionCurves
+from ui.session_table import SessionTableModel
+from ui.tasks import Report, Task, describe_error
+
+FloatArray = NDArray[np.float64]
+#: Events drawn on a session's curves.
+_MARKED = {
+    EventKind.KEYPOINT_CAPTURED.value,
+    EventKind.DEMONSTRATION_START.value,
+    EventKind.DEMONSTRATION_END.value,
+    EventKind.PATH_STARTED.value,
+    EventKind.STOP_BUTTON.value,
+}
+_OUTCOME_LABELS = {"success": "success", "partial": "partial", "fell_off": "fell off"}
+
+
+def session_spherical(session: Session) -> tuple[FloatArray, FloatArray]:
+    """Times since the start (N,) and r, θ, φ of both arms (N, 2, 3) in the session's frame."""
+    keypoints = session.summary.keypoints
+    if keypoints is None:
+        raise ValueError(
+            f"session {session.summary.session_id} has no arm keypoints, so φ, r and θ are not "
+            "defined for it"
+        )
+    frame = keypoints.frame
+    times = session.arms[0].time
+    spherical = np.stack([frame.to_spherical(arm.ee_position) for arm in session.arms[:2]], axis=1)
+    return times - times[0], spherical
+
+
+_EVENT_LABELS = {
+    EventKind.DEMONSTRATION_START.value: "demo start",
+    EventKind.DEMONSTRATION_END.value: "demo end",
+    EventKind.PATH_STARTED.value: "replay start",
+    EventKind.STOP_BUTTON.value: "STOP",
+}
+
+
+def _event_label(event: Event) -> str:
+    if event.kind == EventKind.KEYPOINT_CAPTURED.value:
+        return event.message or "keypoint"
+    return _EVENT_LABELS.get(event.kind, event.kind.replace("_", " "))
+
+
+class AnnotationForm(QtWidgets.QGroupBox):
+    """Outcome, effectiveness, notes and kept/discarded of one session."""
+
+    save_requested = QtCore.Signal()
+    discard_requested = QtCore.Signal()
+    restore_requested = QtCore.Signal()
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
+        super().__init__("Annotation", parent)
+        self.outcome = QtWidgets.QComboBox()
+        self.outcome.addItem("not set", None)
+        for value in OUTCOMES:
+            self.outcome.addItem(_OUTCOME_LABELS[value], value)
+        self.effectiveness = QtWidgets.QDoubleSpinBox()
+        self.effectiveness.setRange(-1.0, 200.0)  # -1 is the "not set" value
+        self.effectiveness.setSpecialValueText("not set")
+        self.effectiveness.setDecimals(1)
+        self.effectiveness.setSuffix(" %")
+        self.source = QtWidgets.QLabel("")
+        self.source.setObjectName("hint")
+        self.notes = QtWidgets.QPlainTextEdit()
+        self.notes.setPlaceholderText("notes about this trial")
+        self.notes.setMaximumHeight(70)
+        self.state = QtWidgets.QLabel("")
+        self.save_button = QtWidgets.QPushButton("Save annotation")
+        self.save_button.setObjectName("primaryButton")
+        self.save_button.clicked.connect(self.save_requested)
+        self.discard_button = QtWidgets.QPushButton("Discard")
+        self.discard_button.clicked.connect(self.discard_requested)
+        self.restore_button = QtWidgets.QPushButton("Restore")
+        self.restore_button.clicked.connect(self.restore_requested)
+        form = QtWidgets.QFormLayout()
+        form.addRow("outcome", self.outcome)
+        effect_row = QtWidgets.QHBoxLayout()
+        effect_row.addWidget(self.effectiveness)
+        effect_row.addWidget(self.source, 1)
+        form.addRow("dressing effectiveness", effect_row)
+        form.addRow("notes", self.notes)
+        form.addRow("status", self.state)
+        buttons = QtWidgets.QHBoxLayout()
+        buttons.addWidget(self.save_button)
+        buttons.addWidget(self.discard_button)
+        buttons.addWidget(self.restore_button)
+        layout = QtWidgets.QVBoxLayout(self)
+        layout.addLayout(form)
+        layout.addLayout(buttons)
+        layout.addStretch(1)
+        self.show_entry(None)
+
+    def show_entry(self, entry: SessionEntry | None) -> None:
+        usable = entry is not None and entry.broken is None
+        for widget in (self.outcome, self.effectiveness, self.notes, self.save_button):
+            widget.setEnabled(usable)
+        if entry is None or not usable:
+            self.discard_button.setEnabled(False)
+            self.restore_button.setEnabled(False)
+            self.state.setText("" if entry is None else f"broken: {entry.problem}")
+            return
+        self.outcome.setCurrentIndex(max(0, self.outcome.findData(entry.outcome)))
+        value = entry.effectiveness
+        self.effectiveness.setValue(-1.0 if value is None else 100.0 * value)
+        self.notes.setPlainText(entry.notes)
+        self.state.setText("kept for training" if entry.kept else "discarded (not trained on)")
+        self.discard_button.setEnabled(entry.kept)
+        self.restore_button.setEnabled(not entry.kept)
+
+    def values(self) -> dict[str, object]:
+        """The form as keyword arguments of :meth:`SessionStore.annotate`."""
+        percent = self.effectiveness.value()
+        effectiveness = None if percent <= self.effectiveness.minimum() else percent / 100.0
+        return {
+            "outcome": self.outcome.currentData(),
+            "effectiveness": effectiveness,
+            "notes": self.notes.toPlainText(),
+        }
+
+
+class SessionBrowser(QtWidgets.QWidget):
+    """Filters, the session table, the open session's curves and its annotation."""
+
+    failed = QtCore.Signal(str)
+    listed = QtCore.Signal(int)  # sessions shown
+    opened = QtCore.Signal(str)  # session id whose curves are shown
+
+    def __init__(
+        self,
+        store: SessionStore | None = None,
+        operator: str = "",
+        parent: QtWidgets.QWidget | None = None,
+    ) -> None:
+        super().__init__(parent)
+        self._store = store
+        self._operator = operator
+        self._tasks: set[Task] = set()
+        self._listing_generation = 0
+        self.session: Session | None = None
+
+        self.garment = QtWidgets.QComboBox()
+        for label, value in (("any garment", None), ("tight", "tight"), ("loose", "loose")):
+            self.garment.addItem(label, value)
+        self.kept = QtWidgets.QComboBox()
+        for label, value in (("kept and discarded", None), ("kept", True), ("discarded", False)):
+            self.kept.addItem(label, value)
+        self.psi_min = self._psi_box(100.0)
+        self.psi_max = self._psi_box(170.0)
+        self.refresh_button = QtWidgets.QPushButton("Refresh")
+        self.refresh_button.clicked.connect(self.refresh)
+        for combo in (self.garment, self.kept):
+            combo.currentIndexChanged.connect(self.refresh)
+        for box in (self.psi_min, self.psi_max):
+            box.editingFinished.connect(self.refresh)
+        self.count = QtWidgets.QLabel("")
+        self.count.setObjectName("hint")
+
+        self.model = SessionTableModel(self)
+        proxy = QtCore.QSortFilterProxyModel(self)
+        proxy.setSourceModel(self.model)
+        proxy.setSortRole(QtCore.Qt.ItemDataRole.UserRole)
+        self.proxy = proxy
+        self.table = QtWidgets.QTableView()
+        self.table.setModel(proxy)
+        self.table.setSortingEnabled(True)
+        self.table.sortByColumn(1, QtCore.Qt.SortOrder.DescendingOrder)
+        self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
+        self.table.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.SingleSelection)
+        self.table.verticalHeader().setVisible(False)
+        self.table.horizontalHeader().setStretchLastSection(True)
+        self.table.selectionModel().currentRowChanged.connect(self._row_changed)
+
+        self.curves = SessionCurves()
+        self.curves_title = QtWidgets.QLabel("Select a session to see its φ, r and θ.")
+        self.annotation = AnnotationForm()
+        self.annotation.save_requested.connect(self.save_annotation)
+        self.annotation.discard_requested.connect(lambda: self._set_kept(False))
+        self.annotation.restore_requested.connect(lambda: self._set_kept(True))
+
+        filters = QtWidgets.QHBoxLayout()
+        filters.addWidget(self.garment)
+        filters.addWidget(self.kept)
+        filters.addWidget(QtWidgets.QLabel("ψ from"))
+        filters.addWidget(self.psi_min)
+        filters.addWidget(QtWidgets.QLabel("to"))
+        filters.addWidget(self.psi_max)
+        filters.addWidget(self.refresh_button)
+        filters.addWidget(self.count, 1)
+        detail = QtWidgets.QWidget()
+        detail_layout = QtWidgets.QHBoxLayout(detail)
+        detail_layout.setContentsMargins(0, 0, 0, 0)
+        curves_box = QtWidgets.QVBoxLayout()
+        curves_box.addWidget(self.curves_title)
+        curves_box.addWidget(self.curves, 1)
+        detail_layout.addLayout(curves_box, 3)
+        detail_layout.addWidget(self.annotation, 1)
+        splitter = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical)
+        splitter.addWidget(self.table)
+        splitter.addWidget(detail)
+        splitter.setStretchFactor(0, 2)
+        splitter.setStretchFactor(1, 3)
+        layout = QtWidgets.QVBoxLayout(self)
+        layout.addLayout(filters)
+        layout.addWidget(splitter, 1)
+
+    @staticmethod
+    def _psi_box(value: float) -> QtWidgets.QDoubleSpinBox:
+        box = QtWidgets.QDoubleSpinBox()
+        box.setRange(0.0, 180.0)
+        box.setDecimals(1)
+        box.setSuffix(" °")
+        box.setValue(value)
+        return box
+
+    @property
+    def busy(self) -> bool:
+        return bool(self._tasks)
+
+    def set_store(self, store: SessionStore | None) -> None:
+        self._store = store
+        self.model.set_entries([])
+        self.refresh()
+
+    def session_filter(self) -> SessionFilter:
+        return SessionFilter(
+            garment=self.garment.currentData(),
+            kept=self.kept.currentData(),
+            psi_min=float(np.deg2rad(self.psi_min.value())),
+            psi_max=float(np.deg2rad(self.psi_max.value())),
+        )
+
+    def _run(self, name: str, work: object, on_done: object) -> None:
+        task = Task(name, work, self)  # type: ignore[arg-type]
+        task.done.connect(on_done)  # type: ignore[arg-type]
+        task.failed.connect(self.failed)
+        task.ended.connect(lambda: self._tasks.discard(task))
+        self._tasks.add(task)
+        task.start()
+
+    @QtCore.Slot()
+    def refresh(self) -> None:
+        """List the store again with the current filters (off the GUI thread)."""
+        store = self._store
+        if store is None:
+            return
+        where = self.session_filter()
+        self._listing_generation += 1
+        generation = self._listing_generation
+
+        def work(report: Report, cancel: threading.Event) -> tuple[int, Listing]:
+            return generation, store.list(where)
+
+        self._run("list sessions", work, self._show_listing)
+
+    def _show_listing(self, result: tuple[int, Listing]) -> None:
+        generation, listing = result
+        if generation != self._listing_generation:
+            return  # a newer listing was asked for meanwhile
+        selected = self.selected_entry()
+        self.model.set_entries([*listing.sessions, *listing.broken])
+        self.table.resizeColumnsToContents()
+        broken = f", {len(listing.broken)} broken (red)" if listing.broken else ""
+        self.count.setText(f"{len(listing.sessions)} sessions{broken}")
+        if selected is not None:
+            self.select(selected.session_id)
+        self.listed.emit(len(listing.sessions))
+
+    def selected_entry(self) -> SessionEntry | None:
+        index = self.table.selectionModel().currentIndex()
+        if not index.isValid():
+            return None
+        return self.model.entry(self.proxy.mapToSource(index).row())
+
+    def select(self, session_id: str) -> bool:
+        """Select (and open) a session by id; False if it is not listed."""
+        row = self.model.row_of(session_id)
+        if row is None:
+            return False
+        index = self.proxy.mapFromSource(self.model.index(row, 0))
+        self.table.selectionModel().setCurrentIndex(
+            index,
+            QtCore.QItemSelectionModel.SelectionFlag.ClearAndSelect
+            | QtCore.QItemSelectionModel.SelectionFlag.Rows,
+        )
+        return True
+
+    def _row_changed(self, current: QtCore.QModelIndex, previous: QtCore.QModelIndex) -> None:
+        entry = self.selected_entry()
+        self.annotation.show_entry(entry)
+        if entry is None or entry.broken is not None:
+            return
+        if self.session is not None and self.session.summary.session_id == entry.session_id:
+            return
+        self.open(entry)
+
+    def open(self, entry: SessionEntry) -> None:
+        """Read a session and show its curves (off the GUI thread)."""
+        store = self._store
+        if store is None:
+            return
+        self.curves_title.setText(f"Reading {entry.session_id}…")
+
+        def work(report: Report, cancel: threading.Event) -> Session:
+            return read_session(store.path_of(entry.session_id))
+
+        self._run("read session", work, self._show_session)
+
+    def _show_session(self, session: Session) -> None:
+        self.session = session
+        summary = session.summary
+        try:
+            times, spherical = session_spherical(session)
+        except ValueError as error:
+            self.curves.clear()
+            self.curves_title.setText(str(error))
+            return
+        psi = "" if summary.psi is None else f", ψ = {np.rad2deg(summary.psi):.1f}°"
+        self.curves_title.setText(
+            f"<b>{summary.session_id}</b> — {summary.trial.kind}, {summary.trial.garment.kind} "
+            f"garment{psi}, {times.size} samples over {times[-1]:.1f} s"
+        )
+        self.curves.set_series(times, spherical)
+        start = float(session.arms[0].time[0])
+        self.curves.set_events(
+            [(e.time - start, _event_label(e)) for e in session.events if e.kind in _MARKED]
+        )
+        self.opened.emit(summary.session_id)
+
+    @QtCore.Slot()
+    def save_annotation(self) -> None:
+        entry = self.selected_entry()
+        if entry is None or self._store is None:
+            return
+        try:
+            self._store.annotate(entry.session_id, by=self._operator, **self.annotation.values())  # type: ignore[arg-type]
+        except Exception as error:
+            self.failed.emit(f"Could not annotate {entry.session_id}: {describe_error(error)}")
+            return
+        self.refresh()
+
+    def _set_kept(self, kept: bool) -> None:
+        entry = self.selected_entry()
+        if entry is None or self._store is None:
+            return
+        try:
+            if kept:
+                self._store.restore(entry.session_id, by=self._operator)
+            else:
+                self._store.discard(entry.session_id, by=self._operator)
+        except Exception as error:
+            self.failed.emit(f"Could not change {entry.session_id}: {describe_error(error)}")
+            return
+        self.refresh()
+
+    def wait(self, timeout_s: float = 10.0) -> bool:
+        """Wait for listing/reading tasks (closing the window, tests)."""
+        return all(task.wait(timeout_s) for task in list(self._tasks))

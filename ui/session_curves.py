@@ -1,0 +1,201 @@
+"""A recorded session's φ / r / θ curves with a time cursor that can be dragged or played.
+
+Whole recordings are long (minutes at 1 kHz): the curves are drawn once with pyqtgraph's
+peak downsampling and clipping to the visible range, and the cursor is a movable line whose
+position shows the values of both arms at that instant.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pyqtgraph as pg
+from numpy.typing import NDArray
+from PySide6 import QtCore, QtWidgets
+
+from ui import style
+
+FloatArray = NDArray[np.float64]
+
+# (label, column of (r, theta, phi), scale from SI, unit)
+_PANELS = (
+    ("φ azimuth", 2, 180.0 / np.pi, "deg"),
+    ("r radius", 0, 100.0, "cm"),
+    ("θ polar angle", 1, 180.0 / np.pi, "deg"),
+)
+
+
+class SessionCurves(QtWidgets.QWidget):
+    """Three plots sharing a time axis, one curve per arm, a cursor across all three."""
+
+    cursor_moved = QtCore.Signal(float)  # seconds since the start
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.view = pg.GraphicsLayoutWidget()
+        self.plots: list[pg.PlotItem] = []
+        self.curves: list[pg.PlotDataItem] = []
+        self.cursors: list[pg.InfiniteLine] = []
+        for row, (label, _, _, unit) in enumerate(_PANELS):
+            plot = self.view.addPlot(row=row, col=0)
+            plot.setLabel("left", f"{label} ({unit})")
+            plot.getAxis("left").setWidth(64)
+            plot.showGrid(x=True, y=True, alpha=0.25)
+            plot.setDownsampling(auto=True, mode="peak")
+            plot.setClipToView(True)
+            plot.setMenuEnabled(False)
+            if row > 0:
+                plot.setXLink(self.plots[0])
+            if row == len(_PANELS) - 1:
+                plot.setLabel("bottom", "time since the start of the recording (s)")
+            if row == 0:
+                plot.addLegend(offset=(-10, -10), colCount=2)
+            for arm in range(2):
+                self.curves.append(plot.plot(pen=style.arm_pen(arm), name=style.ARM_NAMES[arm]))
+            cursor = pg.InfiniteLine(0.0, angle=90, movable=True, pen=pg.mkPen("#c62828", width=2))
+            cursor.sigPositionChanged.connect(self._cursor_dragged)
+            plot.addItem(cursor)
+            self.cursors.append(cursor)
+            self.plots.append(plot)
+        self.readout = QtWidgets.QLabel("—")
+        self.readout.setObjectName("hint")
+        self.play_button = QtWidgets.QPushButton("▶ Play")
+        self.play_button.setCheckable(True)
+        self.play_button.toggled.connect(self._play_toggled)
+        bar = QtWidgets.QHBoxLayout()
+        bar.addWidget(self.play_button)
+        bar.addWidget(self.readout, 1)
+        layout = QtWidgets.QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(self.view, 1)
+        layout.addLayout(bar)
+        self._times = np.zeros(0)
+        self._values = np.zeros((0, 2, 3))
+        self._markers: list[pg.InfiniteLine] = []
+        self._timer = QtCore.QTimer(self)
+        self._timer.setInterval(33)
+        self._timer.timeout.connect(self._advance)
+        self._clock = QtCore.QElapsedTimer()
+        self._play_from = 0.0
+
+    @property
+    def cursor_time(self) -> float:
+        return float(self.cursors[0].value())
+
+    def set_events(self, events: Sequence[tuple[float, str]]) -> None:
+        """Mark events (seconds since the start, label) with dashed lines across the plots."""
+        for line in self._markers:
+            line.getViewBox().removeItem(line) if line.getViewBox() else None
+        self._markers = []
+        pen = pg.mkPen("#7b1fa2", width=1, style=QtCore.Qt.PenStyle.DashLine)
+        for t, label in events:
+            for row, plot in enumerate(self.plots):
+                line = pg.InfiniteLine(
+                    t,
+                    angle=90,
+                    pen=pen,
+                    label=label if row == 0 else None,
+                    labelOpts={
+                        "position": 0.96,
+                        "color": "#7b1fa2",
+                        "anchors": [(0, 0), (0, 0)],
+                        "fill": (255, 255, 255, 200),
+                    },
+                )
+                plot.addItem(line)
+                self._markers.append(line)
+
+    def clear(self) -> None:
+        self.play_button.setChecked(False)
+        self.set_events([])
+        self._times = np.zeros(0)
+        self._values = np.zeros((0, 2, 3))
+        for curve in self.curves:
+            curve.setData([], [])
+        self.readout.setText("—")
+
+    def set_series(self, times: FloatArray, spherical: FloatArray) -> None:
+        """Show a recording.
+
+        Parameters
+        ----------
+        times : ndarray, shape (N,)
+            Seconds since the start of the recording.
+        spherical : ndarray, shape (N, 2, 3)
+            ``r`` (m), ``theta``, ``phi`` (rad) of both arms.
+        """
+        self.play_button.setChecked(False)
+        self._times = np.asarray(times, dtype=np.float64)
+        self._values = np.asarray(spherical, dtype=np.float64)
+        for row, (_, column, scale, _) in enumerate(_PANELS):
+            for arm in range(2):
+                self.curves[2 * row + arm].setData(
+                    self._times, self._values[:, arm, column] * scale
+                )
+        for plot in self.plots:
+            plot.enableAutoRange()
+        self.set_cursor(float(self._times[0]) if self._times.size else 0.0)
+
+    def point_counts(self) -> list[int]:
+        """Samples held by each of the six curves."""
+        counts = []
+        for curve in self.curves:
+            x, _ = curve.getOriginalDataset()
+            counts.append(0 if x is None else len(x))
+        return counts
+
+    def set_cursor(self, t: float) -> None:
+        """Move the cursor to time ``t`` (s), clipped to the recording."""
+        if self._times.size:
+            t = float(np.clip(t, self._times[0], self._times[-1]))
+        for cursor in self.cursors:
+            cursor.blockSignals(True)
+            cursor.setValue(t)
+            cursor.blockSignals(False)
+        self._show_values(t)
+        self.cursor_moved.emit(t)
+
+    def values_at(self, t: float) -> FloatArray:
+        """``(2, 3)`` r, θ, φ of both arms at the sample nearest ``t``."""
+        if not self._times.size:
+            raise ValueError("no recording is shown")
+        index = int(np.clip(np.searchsorted(self._times, t), 0, self._times.size - 1))
+        return self._values[index]
+
+    def _cursor_dragged(self, line: pg.InfiniteLine) -> None:
+        self.set_cursor(float(line.value()))
+
+    def _show_values(self, t: float) -> None:
+        if not self._times.size:
+            self.readout.setText("—")
+            return
+        v = self.values_at(t)
+        parts = [f"t = {t:.2f} s"]
+        for arm in range(2):
+            r, theta, phi = v[arm]
+            parts.append(
+                f"{style.ARM_NAMES[arm]}: φ {np.rad2deg(phi):+.1f}°, r {r * 100:.1f} cm, "
+                f"θ {np.rad2deg(theta):.1f}°"
+            )
+        self.readout.setText("   ".join(parts))
+
+    def _play_toggled(self, playing: bool) -> None:
+        if playing and self._times.size:
+            if self.cursor_time >= self._times[-1]:
+                self.set_cursor(float(self._times[0]))
+            self._play_from = self.cursor_time
+            self._clock.start()
+            self._timer.start()
+            self.play_button.setText("❚❚ Pause")
+        else:
+            self._timer.stop()
+            self.play_button.setText("▶ Play")
+            if playing:
+                self.play_button.setChecked(False)
+
+    def _advance(self) -> None:
+        t = self._play_from + self._clock.elapsed() / 1000.0
+        self.set_cursor(t)
+        if t >= self._times[-1]:
+            self.play_button.setChecked(False)

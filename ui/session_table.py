@@ -1,0 +1,133 @@
+"""The session list as a Qt table model over the store's index entries (broken files included)."""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from PySide6 import QtCore, QtGui
+
+from dresscapture.session.index import SessionEntry
+
+
+def _created(entry: SessionEntry) -> str:
+    if not entry.created_at:
+        return ""
+    try:
+        moment = dt.datetime.fromisoformat(entry.created_at)
+    except ValueError:
+        return entry.created_at
+    return moment.astimezone().strftime("%Y-%m-%d %H:%M:%S")
+
+
+def _psi(entry: SessionEntry) -> str:
+    return "" if entry.psi is None else f"{np.rad2deg(entry.psi):.1f}"
+
+
+def _effectiveness(entry: SessionEntry) -> str:
+    return "" if entry.effectiveness is None else f"{100 * entry.effectiveness:.1f} %"
+
+
+def _duration(entry: SessionEntry) -> str:
+    return "" if entry.duration is None else f"{entry.duration:.1f}"
+
+
+_OUTCOME_TEXT = {"success": "success", "partial": "partial", "fell_off": "fell off"}
+
+#: (header, text of an entry, sort key of an entry)
+COLUMNS: tuple[tuple[str, Callable[[SessionEntry], str], Callable[[SessionEntry], Any]], ...] = (
+    ("session", lambda e: e.session_id, lambda e: e.session_id),
+    ("recorded", _created, lambda e: e.created_at),
+    ("kind", lambda e: e.trial_kind, lambda e: e.trial_kind),
+    ("garment", lambda e: e.garment, lambda e: e.garment),
+    ("ψ (deg)", _psi, lambda e: -1.0 if e.psi is None else e.psi),
+    ("duration (s)", _duration, lambda e: e.duration or 0.0),
+    ("samples", lambda e: str(e.samples), lambda e: e.samples),
+    ("dropped", lambda e: "" if e.dropped is None else str(e.dropped), lambda e: e.dropped or 0),
+    ("kept", lambda e: "kept" if e.kept else "discarded", lambda e: e.kept),
+    ("outcome", lambda e: _OUTCOME_TEXT.get(e.outcome or "", ""), lambda e: e.outcome or ""),
+    (
+        "effectiveness",
+        _effectiveness,
+        lambda e: -9.0 if e.effectiveness is None else e.effectiveness,
+    ),
+    ("notes", lambda e: e.notes.replace("\n", " "), lambda e: e.notes),
+)
+
+
+class SessionTableModel(QtCore.QAbstractTableModel):
+    """Rows are :class:`SessionEntry` values; broken files show their problem in red."""
+
+    def __init__(self, parent: QtCore.QObject | None = None) -> None:
+        super().__init__(parent)
+        self._entries: list[SessionEntry] = []
+
+    def set_entries(self, entries: Sequence[SessionEntry]) -> None:
+        self.beginResetModel()
+        self._entries = list(entries)
+        self.endResetModel()
+
+    def entry(self, row: int) -> SessionEntry:
+        return self._entries[row]
+
+    def row_of(self, session_id: str) -> int | None:
+        for row, entry in enumerate(self._entries):
+            if entry.session_id == session_id:
+                return row
+        return None
+
+    def rowCount(
+        self, parent: QtCore.QModelIndex | QtCore.QPersistentModelIndex = QtCore.QModelIndex()
+    ) -> int:  # noqa: B008, E501
+        return 0 if parent.isValid() else len(self._entries)
+
+    def columnCount(
+        self, parent: QtCore.QModelIndex | QtCore.QPersistentModelIndex = QtCore.QModelIndex()
+    ) -> int:  # noqa: B008, E501
+        return 0 if parent.isValid() else len(COLUMNS)
+
+    def headerData(
+        self,
+        section: int,
+        orientation: QtCore.Qt.Orientation,
+        role: int = QtCore.Qt.ItemDataRole.DisplayRole,
+    ) -> Any:
+        if (
+            role == QtCore.Qt.ItemDataRole.DisplayRole
+            and orientation == QtCore.Qt.Orientation.Horizontal
+        ):
+            return COLUMNS[section][0]
+        return None
+
+    def data(
+        self,
+        index: QtCore.QModelIndex | QtCore.QPersistentModelIndex,
+        role: int = QtCore.Qt.ItemDataRole.DisplayRole,
+    ) -> Any:
+        if not index.isValid():
+            return None
+        entry = self._entries[index.row()]
+        column = index.column()
+        if entry.broken is not None:
+            if role == QtCore.Qt.ItemDataRole.DisplayRole:
+                if column == 0:
+                    return entry.file
+                if column == 1:
+                    return f"BROKEN ({entry.broken})"
+                return entry.problem if column == len(COLUMNS) - 1 else ""
+            if role == QtCore.Qt.ItemDataRole.ForegroundRole:
+                return QtGui.QBrush(QtGui.QColor("#b3261e"))
+            if role == QtCore.Qt.ItemDataRole.ToolTipRole:
+                return entry.problem
+            return None
+        if role == QtCore.Qt.ItemDataRole.DisplayRole:
+            return COLUMNS[column][1](entry)
+        if role == QtCore.Qt.ItemDataRole.UserRole:
+            return COLUMNS[column][2](entry)
+        if role == QtCore.Qt.ItemDataRole.ForegroundRole and not entry.kept:
+            return QtGui.QBrush(QtGui.QColor("#8a8a8a"))
+        if role == QtCore.Qt.ItemDataRole.TextAlignmentRole and column in (4, 5, 6, 7, 10):
+            return int(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
+        return None
