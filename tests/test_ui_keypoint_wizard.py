@@ -16,8 +16,10 @@ class Touches:
 
     def __init__(self, *points):
         self.points = [np.asarray(p, dtype=float) for p in points]
+        self.asked = []
 
-    def __call__(self):
+    def __call__(self, name, arm):
+        self.asked.append((name, arm))
         return self.points.pop(0)
 
 
@@ -34,7 +36,9 @@ def wizard(qtbot):
 
 
 def test_three_captures_give_psi_and_the_frame(qtbot, wizard):
-    wizard.set_source(Touches(WRIST, ELBOW, SHOULDER))
+    touches = Touches(WRIST, ELBOW, SHOULDER)
+    wizard.set_source(touches)
+    wizard.arm_choice.setCurrentIndex(1)
     assert wizard.capture_button.text() == "Capture wrist [K]"
     qtbot.mouseClick(wizard.capture_button, QtCore.Qt.MouseButton.LeftButton)
     assert wizard.capture_button.text() == "Capture elbow [K]"
@@ -48,6 +52,7 @@ def test_three_captures_give_psi_and_the_frame(qtbot, wizard):
     assert wizard.rows["elbow"].text() == "(300, 20, 800) mm"
     assert not wizard.capture_button.isEnabled()
     assert len(wizard.drawing.listDataItems()) > 0
+    assert touches.asked == [("wrist", 1), ("elbow", 1), ("shoulder", 1)]
 
 
 def test_collinear_keypoints_are_refused_with_the_reason(qtbot, wizard):
@@ -87,9 +92,21 @@ def test_back_and_start_over_drop_the_frame(qtbot, wizard):
 
 
 def test_a_failing_end_effector_read_is_shown(qtbot, wizard):
-    def broken():
+    def broken(name, arm):
         raise OSError("robot unreachable")
 
     wizard.set_source(broken)
     wizard.capture()
     assert "robot unreachable" in wizard.message.text() and wizard.step == 0
+
+
+def test_a_capture_refused_by_the_source_is_shown(qtbot, wizard):
+    from dresscapture.errors import GeometryError
+
+    def refuse(name, arm):
+        raise GeometryError("the keypoints are (nearly) collinear")
+
+    wizard.set_source(refuse)
+    wizard.capture()
+    assert wizard.step == 0
+    assert wizard.message.text() == "Refused the wrist: the keypoints are (nearly) collinear"

@@ -1,10 +1,11 @@
 """The keypoint wizard: wrist → elbow → shoulder, then ψ and the dressing frame.
 
 The operator brings an end effector to each keypoint and presses *Capture* (or K). The point is
-read through ``read_point`` — the arm's current end-effector position in world — so the wizard
-works the same on the real arms (moved by hand) and on the twin (teleoperated). Once the three
-exist the frame is built by :meth:`DressingFrame.from_keypoints`; if it refuses them
-(:class:`GeometryError`), the reason is shown and the last point must be captured again.
+taken by ``capture(name, arm)`` — in the app the recorder's own keypoint step, which stores it in
+the session — so the wizard works the same on the real arms (moved by hand) and on the twin
+(teleoperated). Once the three exist the frame is drawn from
+:meth:`DressingFrame.from_keypoints`; a refused keypoint (:class:`GeometryError`, from the
+recorder or from the frame) is shown with the reason and must be captured again.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from ui.tasks import describe_error
 
 FloatArray = NDArray[np.float64]
 KEYPOINTS = ("wrist", "elbow", "shoulder")
-PointSource = Callable[[], FloatArray]
+PointSource = Callable[[str, int], FloatArray]
+"""``capture(keypoint name, arm) -> world position (3,)``; raises GeometryError to refuse."""
 
 
 class FrameDrawing(pg.PlotWidget):
@@ -166,7 +168,8 @@ class KeypointWizard(QtWidgets.QGroupBox):
         self._update()
 
     def set_keypoints(self, wrist: FloatArray, elbow: FloatArray, shoulder: FloatArray) -> bool:
-        """Use keypoints captured elsewhere (e.g. a session's); False if they were refused."""
+        """Show keypoints captured elsewhere (the scripted expert's touches, a previous trial's);
+        False if they define no frame."""
         self._points = [np.asarray(p, dtype=np.float64) for p in (wrist, elbow, shoulder)]
         return self._build()
 
@@ -175,8 +178,13 @@ class KeypointWizard(QtWidgets.QGroupBox):
         """Capture the current keypoint from ``read_point``."""
         if self._read_point is None or self.step >= len(KEYPOINTS):
             return
+        name = KEYPOINTS[self.step]
         try:
-            point = np.asarray(self._read_point(), dtype=np.float64).reshape(3)
+            point = np.asarray(self._read_point(name, self.arm), dtype=np.float64).reshape(3)
+        except GeometryError as error:
+            self._show_message(f"Refused the {name}: {error}", True)
+            self._update()
+            return
         except Exception as error:
             self._show_message(f"Could not read the end effector: {describe_error(error)}", True)
             return

@@ -160,9 +160,10 @@ class RenderWorker(QtCore.QObject):
 
 
 class SceneView(QtWidgets.QWidget):
-    """Shows the worker's frames; left-drag orbits, the wheel zooms."""
+    """Shows the worker's frames; left-drag orbits, the wheel zooms, Shift-drag is reported."""
 
     failed = QtCore.Signal(str)
+    view_drag = QtCore.Signal(float, float)  # pixels right, pixels up (Shift + left drag)
 
     #: Radians of orbit per pixel dragged.
     ORBIT_PER_PIXEL = math.radians(0.4)
@@ -242,7 +243,7 @@ class SceneView(QtWidgets.QWidget):
         painter.drawText(
             target.adjusted(8, 6, -8, -6),
             QtCore.Qt.AlignmentFlag.AlignTop | QtCore.Qt.AlignmentFlag.AlignRight,
-            f"{self.fps:4.1f} fps · drag to orbit, wheel to zoom",
+            f"{self.fps:4.1f} fps · drag: orbit · wheel: zoom · Shift-drag: move arm",
         )
 
     def mousePressEvent(self, event: QtGui.QMouseEvent) -> None:
@@ -254,6 +255,9 @@ class SceneView(QtWidgets.QWidget):
             return
         delta = event.position() - self._drag
         self._drag = event.position()
+        if event.modifiers() & QtCore.Qt.KeyboardModifier.ShiftModifier:
+            self.view_drag.emit(delta.x(), -delta.y())
+            return
         self._worker.camera = self._worker.camera.orbited(
             -delta.x() * self.ORBIT_PER_PIXEL, -delta.y() * self.ORBIT_PER_PIXEL
         )

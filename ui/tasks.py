@@ -50,6 +50,8 @@ class Task(QtCore.QObject):
         self._work = work
         self._cancel = threading.Event()
         self._thread: threading.Thread | None = None
+        self.result: Any = None
+        """The work's return value once it finished (also sent with :attr:`done`)."""
 
     @property
     def running(self) -> bool:
@@ -87,6 +89,7 @@ class Task(QtCore.QObject):
                     _log.exception("task %s failed", self.name)
                 self.failed.emit(describe_error(error))
         else:
+            self.result = result
             if self._cancel.is_set():
                 self.cancelled.emit()
             else:

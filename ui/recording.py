@@ -1,0 +1,213 @@
+"""The app's link to the recording loop (:class:`dresscapture.capture.Recorder`).
+
+:class:`RecordingLink` starts one :class:`Recorder` per trial — the same recorder ``dresscapture
+record`` uses — and turns its observer callbacks into Qt signals. The recorder's live thread
+pushes φ / r / θ straight into the live plot's thread-safe ring buffer (no per-sample signal),
+and a status signal carries the counters to the labels. Stopping joins the recorder's threads
+off the GUI thread. Nothing here reads the robot or writes the file itself.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+
+import numpy as np
+from PySide6 import QtCore
+
+from dresscapture.capture import CaptureConfig, Recorder, RecordingResult
+from dresscapture.robots.base import Backend, Driver
+from dresscapture.session.live import CaptureState, CaptureStatus, LiveUpdate
+from dresscapture.session.records import EndReason, EventKind, KeypointSet, TrialInfo
+from dresscapture.session.store import SessionStore
+from ui.ring_buffer import RingBuffer
+from ui.tasks import Report, Task
+
+_log = logging.getLogger(__name__)
+
+#: Observer updates per second: one per display frame.
+LIVE_RATE_HZ = 60.0
+
+
+class RecordingLink(QtCore.QObject):
+    """Start, watch and stop recordings; one at a time."""
+
+    started = QtCore.Signal(str)  # session id
+    status = QtCore.Signal(object)  # CaptureStatus, about LIVE_RATE_HZ times a second
+    keypoints_changed = QtCore.Signal(object)  # KeypointSet | None
+    ended = QtCore.Signal(object)  # RecordingResult
+    failed = QtCore.Signal(str)
+
+    def __init__(self, plot_buffer: RingBuffer | None = None, parent: QtCore.QObject | None = None):
+        super().__init__(parent)
+        self._buffer = plot_buffer
+        self._recorder: Recorder | None = None
+        self._stopping: Task | None = None
+        self._starting: Task | None = None
+        self._ended_seen = False
+        self._last_keypoints: KeypointSet | None = None
+        self.last_result: RecordingResult | None = None
+
+    @property
+    def recorder(self) -> Recorder | None:
+        return self._recorder
+
+    @property
+    def recording(self) -> bool:
+        return self._recorder is not None
+
+    def start(
+        self,
+        backend: Backend,
+        store: SessionStore,
+        trial: TrialInfo,
+        driver: Driver | None = None,
+        keypoints: KeypointSet | None = None,
+        prepare: Callable[[Backend], None] | None = None,
+    ) -> None:
+        """Start a recording off the GUI thread: ``prepare(backend)`` (e.g. grasp the garment,
+        switch to guiding), then the recorder. :attr:`started` or :attr:`failed` follows."""
+        if self._recorder is not None or self._starting is not None:
+            raise RuntimeError("a recording is already running; stop it first")
+        config = CaptureConfig(live_rate_hz=LIVE_RATE_HZ)
+
+        def work(report: Report, cancel: threading.Event) -> Recorder:
+            if prepare is not None:
+                prepare(backend)
+            recorder = Recorder(
+                backend, store, trial=trial, driver=driver, keypoints=keypoints, config=config
+            )
+            recorder.add_observer(self._observe)
+            recorder.start()
+            return recorder
+
+        if self._buffer is not None:
+            self._buffer.clear()
+        self._ended_seen = False
+        self._last_keypoints = keypoints
+        task = Task("start recording", work, self)
+        task.done.connect(self._on_started)
+        task.failed.connect(self._on_start_failed)
+        self._starting = task
+        task.start()
+
+    @property
+    def starting(self) -> bool:
+        return self._starting is not None
+
+    def _on_started(self, recorder: Recorder) -> None:
+        self._starting = None
+        self._recorder = recorder
+        self.started.emit(recorder.session_id)
+        if recorder.keypoints is not None:
+            self.keypoints_changed.emit(recorder.keypoints)
+
+    def _on_start_failed(self, message: str) -> None:
+        self._starting = None
+        self.failed.emit(f"Could not start recording: {message}")
+
+    def _observe(self, update: LiveUpdate) -> None:
+        """On the recorder's live thread: feed the plot buffer, forward the status."""
+        if self._buffer is not None and update.spherical is not None and update.times.size:
+            spherical = update.spherical[:, :2, :].reshape(update.times.size, 6)
+            self._buffer.extend(update.times, spherical)
+        self.status.emit(update.status)
+
+    def capture_keypoint(self, name: str, arm: int) -> np.ndarray:
+        """Take a keypoint at ``arm``'s end effector now (raises GeometryError if refused)."""
+        recorder = self._require()
+        keypoint = recorder.capture_keypoint(name, arm=arm)
+        self._check_keypoints(recorder)
+        return np.asarray(keypoint.position)
+
+    def poll_keypoints(self) -> None:
+        """Notice keypoints the recorder set on its own (a scripted driver touched them)."""
+        if self._recorder is not None:
+            self._check_keypoints(self._recorder)
+
+    def _check_keypoints(self, recorder: Recorder) -> None:
+        keypoints = recorder.keypoints
+        if keypoints is not self._last_keypoints:
+            self._last_keypoints = keypoints
+            self.keypoints_changed.emit(keypoints)
+
+    def set_driver(self, driver: Driver | None) -> None:
+        self._require().set_driver(driver)
+
+    def mark(self, kind: EventKind, message: str = "") -> None:
+        self._require().mark(kind, message)
+
+    def discard(self) -> None:
+        """Mark the running recording discarded (it keeps recording until stopped)."""
+        self._require().discard("discarded by the operator while recording")
+
+    def _require(self) -> Recorder:
+        if self._recorder is None:
+            raise RuntimeError("no recording is running")
+        return self._recorder
+
+    def note_status(self, status: CaptureStatus) -> None:
+        """Called by the window with each status: ends the link when the recorder ended itself
+        (driver finished, robot error, disk full)."""
+        if status.state is not CaptureState.RECORDING and not self._ended_seen:
+            self._ended_seen = True
+            reason = EndReason.COMPLETED if status.state is CaptureState.ENDED else None
+            self.stop(reason or EndReason.BACKEND_ERROR, status.message)
+
+    def stop(self, reason: EndReason = EndReason.STOPPED, message: str = "") -> None:
+        """Stop the recording off the GUI thread; :attr:`ended` or :attr:`failed` follows."""
+        recorder = self._recorder
+        if recorder is None or self._stopping is not None:
+            return
+
+        def work(report: Report, cancel: threading.Event) -> RecordingResult:
+            return recorder.stop(reason, message)
+
+        task = Task("stop recording", work, self)
+        task.done.connect(self._on_stopped)
+        task.failed.connect(self._on_stop_failed)
+        self._stopping = task
+        task.start()
+
+    def stop_now(self, timeout_s: float = 10.0) -> RecordingResult | None:
+        """Stop and wait (closing the window): every recorded sample reaches the file."""
+        if self._starting is not None:
+            self._starting.wait(timeout_s)
+            recorder = self._starting_result()
+        else:
+            recorder = self._recorder
+        if recorder is None:
+            return None
+        if self._stopping is not None:
+            self._stopping.wait(timeout_s)
+            result: RecordingResult | None = self._stopping.result
+            return result
+        try:
+            result = recorder.stop(EndReason.STOPPED, "the app was closed")
+        except Exception:
+            _log.exception("stopping the recording while closing failed")
+            return None
+        self._recorder = None
+        self.last_result = result
+        return result
+
+    def _starting_result(self) -> Recorder | None:
+        """A recorder whose start finished but whose 'started' signal was not delivered yet."""
+        task, self._starting = self._starting, None
+        return None if task is None else task.result
+
+    def _on_stopped(self, result: RecordingResult) -> None:
+        self._recorder = None
+        self._stopping = None
+        self.last_result = result
+        self.ended.emit(result)
+        if result.stats.ended.abnormal:
+            self.failed.emit(
+                f"The recording ended: {result.stats.message or result.stats.ended.value}"
+            )
+
+    def _on_stop_failed(self, message: str) -> None:
+        self._recorder = None
+        self._stopping = None
+        self.failed.emit(f"Stopping the recording failed: {message}")

@@ -1,0 +1,131 @@
+"""Keyboard and mouse teleoperation of the twin's end effectors, as a backend :class:`Driver`.
+
+The GUI thread turns held keys (and Shift-drags in the 3-D view) into a velocity command for the
+selected arm(s); the recording loop calls :meth:`Teleop.step` with each new state, and the
+returned targets go to ``backend.guide()`` like the scripted expert's. The target moves with the
+command and never runs more than :data:`MAX_LEAD` ahead of the measured end effector, so
+releasing a key stops the arm where it is instead of where the target wandered to.
+
+Keys (shown in the window): arrows move in x / y (world), Page Up / Page Down in z, Shift for
+fine steps, 1 / 2 / 3 select arm 1, arm 2 or both.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+from PySide6 import QtCore
+
+from dresscapture.robots.base import RobotState
+
+FloatArray = NDArray[np.float64]
+
+#: Speed of the target while a key is held, m/s (Shift: :data:`FINE_SPEED`).
+SPEED = 0.08
+FINE_SPEED = 0.015
+#: Farthest the target may lead the measured end effector, m.
+MAX_LEAD = 0.03
+
+_KEY_DIRECTIONS = {
+    QtCore.Qt.Key.Key_Up: (1.0, 0.0, 0.0),
+    QtCore.Qt.Key.Key_Down: (-1.0, 0.0, 0.0),
+    QtCore.Qt.Key.Key_Left: (0.0, 1.0, 0.0),
+    QtCore.Qt.Key.Key_Right: (0.0, -1.0, 0.0),
+    QtCore.Qt.Key.Key_PageUp: (0.0, 0.0, 1.0),
+    QtCore.Qt.Key.Key_PageDown: (0.0, 0.0, -1.0),
+}
+_ARM_KEYS = {
+    QtCore.Qt.Key.Key_1: (0,),
+    QtCore.Qt.Key.Key_2: (1,),
+    QtCore.Qt.Key.Key_3: (0, 1),
+}
+
+HELP = (
+    "Teleoperation: ↑ ↓ ← → move in x / y, PgUp / PgDn in z, hold Shift for fine steps, "
+    "1 / 2 / 3 select arm 1 / arm 2 / both; Shift-drag in the 3-D view moves in the view plane."
+)
+
+
+class Teleop:
+    """A :class:`~dresscapture.robots.base.Driver` commanded from the keyboard and mouse."""
+
+    def __init__(self, arms: tuple[int, ...] = (0, 1)) -> None:
+        self._lock = threading.Lock()
+        self._held: set[int] = set()
+        self._fine = False
+        self._arms = arms
+        self._nudge = np.zeros(3)  # pending displacement from mouse drags, m
+        self._targets: dict[int, FloatArray] = {}
+        self._last_time: float | None = None
+
+    @property
+    def arms(self) -> tuple[int, ...]:
+        with self._lock:
+            return self._arms
+
+    def handles(self, key: int) -> bool:
+        """Whether ``key`` is one of the teleoperation keys."""
+        return key in _KEY_DIRECTIONS or key in _ARM_KEYS
+
+    def key_pressed(self, key: int, shift: bool) -> bool:
+        """Note a key press (GUI thread); True if the key belongs to teleoperation."""
+        with self._lock:
+            self._fine = shift
+            if key in _ARM_KEYS:
+                self._arms = _ARM_KEYS[key]
+                return True
+            if key in _KEY_DIRECTIONS:
+                self._held.add(key)
+                return True
+        return False
+
+    def key_released(self, key: int, shift: bool) -> bool:
+        with self._lock:
+            self._fine = shift
+            if key in _KEY_DIRECTIONS:
+                self._held.discard(key)
+                return True
+        return key in _ARM_KEYS
+
+    def release_all(self) -> None:
+        """Forget held keys (the window lost focus)."""
+        with self._lock:
+            self._held.clear()
+
+    def nudge(self, displacement: FloatArray) -> None:
+        """Move the selected arms' targets by ``displacement`` (world, m) at the next step."""
+        with self._lock:
+            self._nudge = self._nudge + np.asarray(displacement, dtype=np.float64)
+
+    def velocity(self) -> FloatArray:
+        """The commanded velocity now, world frame, m/s."""
+        with self._lock:
+            direction = sum((np.array(_KEY_DIRECTIONS[k]) for k in self._held), np.zeros(3))
+            speed = FINE_SPEED if self._fine else SPEED
+        norm = float(np.linalg.norm(direction))
+        return direction / norm * speed if norm > 0 else np.zeros(3)
+
+    def step(self, state: RobotState) -> Mapping[int, FloatArray] | None:
+        """Guiding targets of both arms (the driver protocol; never finishes on its own)."""
+        dt = 0.0 if self._last_time is None else max(0.0, state.time - self._last_time)
+        self._last_time = state.time
+        velocity = self.velocity()
+        with self._lock:
+            nudge, self._nudge = self._nudge, np.zeros(3)
+            moving = self._arms
+        targets = {}
+        for arm, arm_state in enumerate(state.arms):
+            measured = arm_state.ee_pose[:3, 3]
+            target = self._targets.get(arm, measured.copy())
+            if arm in moving:
+                target = target + velocity * dt + nudge
+                lead = target - measured
+                distance = float(np.linalg.norm(lead))
+                if distance > MAX_LEAD:
+                    target = measured + lead * (MAX_LEAD / distance)
+            self._targets[arm] = target
+            targets[arm] = target
+        return targets
