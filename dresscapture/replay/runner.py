@@ -1,0 +1,277 @@
+"""Execute a :class:`ReplayPlan` on a backend and watch it until it ends.
+
+The backend runs the motion (on the real arms franky's C++ loop, on the twin the simulation); this
+loop only *watches* the states it drains: the measured end effectors against the GMR band, the
+workspace box and the speed cap. Any violation, a robot error, a timeout or :meth:`Replay.stop`
+halts both arms through ``backend.stop()``.
+
+Example::
+
+    plan = plan_replay(path.positions, robot.read_state(), robot.info.arms, limits,
+                       covariances=path.covariances)
+    print("\\n".join(plan.preview.lines()))
+    result = Replay(robot, plan).run()
+    print(result.reason, result.peak_speed)
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dresscapture.errors import BackendError, SafetyError
+from dresscapture.replay.planning import ReplayPlan
+from dresscapture.robots.base import Backend, RobotState
+
+FloatArray = NDArray[np.float64]
+
+_log = logging.getLogger(__name__)
+
+#: Window over which the measured end-effector speed is taken, seconds (robot clock).
+SPEED_WINDOW = 0.01
+
+
+class EndReason(enum.Enum):
+    """Why a replay ended."""
+
+    COMPLETED = "completed"
+    STOPPED = "stopped"
+    """:meth:`Replay.stop` (the stop button)."""
+    GUARD = "guard"
+    """The measured end effector left the GMR uncertainty band by more than the margin."""
+    WORKSPACE = "workspace"
+    SPEED = "speed"
+    """The measured end-effector speed exceeded the cap."""
+    ERROR = "error"
+    """The robot reported an error or the connection was lost."""
+    TIMEOUT = "timeout"
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """What a replay actually did.
+
+    Attributes
+    ----------
+    reason : EndReason
+    message : str
+        Why it ended, in words an operator can act on.
+    times : ndarray, shape (K,)
+        Robot time of each executed state since the motion started, s.
+    seq : ndarray, shape (K,)
+        The states' control-cycle counters.
+    positions : ndarray, shape (A, K, 3)
+        Measured end-effector positions of the moving arms, world frame, m.
+    arms : tuple of int
+    peak_speed : ndarray, shape (A,)
+        Highest measured end-effector speed of each moving arm (over a 10 ms window), m/s.
+    max_deviation : ndarray, shape (A,)
+        Largest distance from the planned position at the same time, m.
+    stop_latency : float or None
+        Wall time from the stop request until ``backend.stop()`` returned, s.
+    """
+
+    reason: EndReason
+    message: str
+    times: FloatArray
+    seq: NDArray[np.int64]
+    positions: FloatArray
+    arms: tuple[int, ...]
+    peak_speed: FloatArray
+    max_deviation: FloatArray
+    stop_latency: float | None
+
+    @property
+    def ok(self) -> bool:
+        """True when the path ran to its end."""
+        return self.reason is EndReason.COMPLETED
+
+
+class _Watch:
+    """Per-state checks: band, workspace, speed. Accumulates what was executed."""
+
+    def __init__(self, plan: ReplayPlan) -> None:
+        self.plan = plan
+        self.arms = plan.path.arms
+        self.t0: float | None = None
+        self.times: list[float] = []
+        self.seq: list[int] = []
+        self.positions: list[FloatArray] = []
+        n = len(self.arms)
+        self.peak_speed = np.zeros(n)
+        self.max_deviation = np.zeros(n)
+
+    def nominal(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """Planned positions (A, 3) and band covariances (A, 3, 3) at plan time ``t``."""
+        path = self.plan.path
+        times = path.times
+        t = float(np.clip(t, 0.0, times[-1]))
+        k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2))
+        w = (t - times[k]) / (times[k + 1] - times[k])
+        pos = (1 - w) * path.positions[:, k] + w * path.positions[:, k + 1]
+        cov = self.plan.band[:, k if w < 0.5 else k + 1]
+        return pos, cov
+
+    def check(self, state: RobotState) -> tuple[EndReason, str] | None:
+        if self.t0 is None:
+            self.t0 = state.time
+        t = state.time - self.t0
+        measured = np.stack([state.arms[a].ee_position for a in self.arms])
+        self.times.append(t)
+        self.seq.append(state.seq)
+        self.positions.append(measured)
+        limits = self.plan.limits
+        # Speed over a window of the robot clock: from the newest sample at least a window old.
+        ref = len(self.times) - 1
+        while ref > 0 and self.times[ref] > t - SPEED_WINDOW:
+            ref -= 1
+        if t - self.times[ref] >= SPEED_WINDOW:
+            speed = np.linalg.norm(measured - self.positions[ref], axis=-1) / (t - self.times[ref])
+            self.peak_speed = np.maximum(self.peak_speed, speed)
+            fast = int(np.argmax(speed))
+            if speed[fast] > limits.speed_cap:
+                return EndReason.SPEED, (
+                    f"arm {self.arms[fast]} moved at {speed[fast]:.3f} m/s, above the "
+                    f"{limits.speed_cap:.3f} m/s cap; check the arm is free to move and that no "
+                    "one pushed it, then replay at a lower speed"
+                )
+        nominal, cov = self.nominal(t)
+        deviation = measured - nominal
+        distance = np.linalg.norm(deviation, axis=-1)
+        self.max_deviation = np.maximum(self.max_deviation, distance)
+        direction = deviation / np.maximum(distance, 1e-12)[:, None]
+        spread = np.sqrt(np.maximum(np.einsum("ai,aij,aj->a", direction, cov, direction), 0.0))
+        excess = distance - limits.guard_sigmas * spread
+        worst = int(np.argmax(excess))
+        if excess[worst] > limits.guard_margin:
+            return EndReason.GUARD, (
+                f"arm {self.arms[worst]} is {distance[worst] * 100:.1f} cm from its planned "
+                f"position, {excess[worst] * 100:.1f} cm outside the model's uncertainty band "
+                f"(margin {limits.guard_margin * 100:.1f} cm); something blocks the arm or the "
+                "person moved — check the scene, measure the keypoints again and re-plan"
+            )
+        if limits.workspace is not None:
+            clear = limits.workspace.clearance(measured)
+            out = int(np.argmin(clear))
+            if clear[out] < 0:
+                return EndReason.WORKSPACE, (
+                    f"arm {self.arms[out]} left the workspace box at "
+                    f"{measured[out].round(3).tolist()}; check the scene and the calibration"
+                )
+        return None
+
+
+class Replay:
+    """One execution of a plan; :meth:`stop` may be called from any thread."""
+
+    def __init__(
+        self,
+        backend: Backend,
+        plan: ReplayPlan,
+        *,
+        on_states: Callable[[Sequence[RobotState]], None] | None = None,
+    ) -> None:
+        self.backend = backend
+        self.plan = plan
+        self.on_states = on_states
+        self._stop_requested = threading.Event()
+        self._stop_latency: float | None = None
+        self._stop_lock = threading.Lock()
+
+    def stop(self) -> None:
+        """Halt both arms now (the stop button); the running :meth:`run` then returns."""
+        with self._stop_lock:
+            if self._stop_requested.is_set():
+                return
+            self._stop_requested.set()
+            started = time.perf_counter()
+            self.backend.stop()
+            self._stop_latency = time.perf_counter() - started
+            _log.info("replay stopped; backend.stop() took %.3f ms", self._stop_latency * 1e3)
+
+    def run(self, timeout: float | None = None) -> ReplayResult:
+        """Execute the plan and block until it ends; see :class:`ReplayResult`.
+
+        Raises :class:`SafetyError` (nothing moved) if the arms are no longer at the plan's start.
+        """
+        plan, backend = self.plan, self.backend
+        backend.require_connected()
+        current = backend.read_state()
+        for row, arm in enumerate(plan.path.arms):
+            off = float(np.linalg.norm(current.arms[arm].ee_position - plan.path.positions[row, 0]))
+            if off > plan.limits.start_tolerance:
+                raise SafetyError(
+                    f"arm {arm} is {off * 100:.1f} cm from where this plan starts; it moved since "
+                    "planning — plan the replay again"
+                )
+        watch = _Watch(plan)
+        limit = timeout if timeout is not None else 2.0 * plan.path.duration + 5.0
+        reason, message = EndReason.COMPLETED, "the path ran to its end"
+        backend.drain(timeout=0.0)  # discard what came before the start
+        deadline = time.monotonic() + limit
+        backend.follow(plan.path)
+        try:
+            while True:
+                if self._stop_requested.is_set():
+                    reason, message = EndReason.STOPPED, "stopped by the operator"
+                    break
+                states = backend.drain(timeout=0.05)
+                if self.on_states is not None and states:
+                    self.on_states(states)
+                verdict = None
+                for state in states:
+                    verdict = watch.check(state)
+                    if verdict is not None:
+                        break
+                if verdict is not None:
+                    reason, message = verdict
+                    self.stop()
+                    break
+                if self._stop_requested.is_set():
+                    reason, message = EndReason.STOPPED, "stopped by the operator"
+                    break
+                if backend.motion_finished():
+                    for state in backend.drain(timeout=0.0):
+                        watch.check(state)
+                    break
+                if time.monotonic() > deadline:
+                    reason = EndReason.TIMEOUT
+                    message = (
+                        f"the path did not finish within {limit:.1f} s; the arms were stopped — "
+                        "check the robot's state and recover before trying again"
+                    )
+                    self.stop()
+                    break
+        except BackendError as error:
+            reason, message = EndReason.ERROR, str(error)
+            try:
+                self.stop()
+            except BackendError:
+                _log.exception("stop after a robot error failed too")
+        except BaseException:
+            # Anything else (the session sink failed, Ctrl+C): halt the arms, keep the error.
+            try:
+                self.stop()
+            except Exception:
+                _log.exception("stop while leaving the replay after an error failed")
+            raise
+        n = len(plan.path.arms)
+        positions = np.stack(watch.positions, axis=1) if watch.positions else np.zeros((n, 0, 3))
+        return ReplayResult(
+            reason=reason,
+            message=message,
+            times=np.asarray(watch.times, dtype=np.float64),
+            seq=np.asarray(watch.seq, dtype=np.int64),
+            positions=positions,
+            arms=plan.path.arms,
+            peak_speed=watch.peak_speed,
+            max_deviation=watch.max_deviation,
+            stop_latency=self._stop_latency,
+        )
