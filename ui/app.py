@@ -11,7 +11,6 @@ import logging
 import signal
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 from types import TracebackType
 
 from PySide6 import QtCore, QtWidgets
@@ -63,10 +62,3 @@ def run(config: AppConfig, argv: Sequence[str] | None = None) -> int:
     status = app.exec()
     sys.excepthook = sys.__excepthook__
     return int(status)
-
-
-def default_store() -> Path:
-    """The session store used when none is given: ``$DRESSCAPTURE_STORE`` or ``./sessions``."""
-    import os
-
-    return Path(os.environ.get("DRESSCAPTURE_STORE", "sessions"))

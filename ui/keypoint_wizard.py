@@ -48,37 +48,39 @@ class FrameDrawing(pg.PlotWidget):
         self._items = []
 
     def show_frame(self, frame: DressingFrame) -> None:
-        """Draw keypoints, the frame's x/y axes, the φ directions and ψ, in centimetres."""
+        """Draw the keypoints, the frame's origin and x / y axes, and the φ sweep, in cm."""
         self.clear_frame()
         pts = frame.transform_world_to_frame(np.stack([frame.wrist, frame.elbow, frame.shoulder]))
         xy = 100.0 * pts[:, :2]
+        reach = float(np.max(np.linalg.norm(xy, axis=1)))
+        sweep = np.linspace(np.pi / 2, -np.pi / 2, 60)
+        radius = 0.55 * reach
+        self._add(
+            pg.PlotDataItem(
+                radius * np.cos(sweep),
+                radius * np.sin(sweep),
+                pen=pg.mkPen("#7b1fa2", width=1, style=QtCore.Qt.PenStyle.DashLine),
+            )
+        )
+        self._add(
+            pg.ArrowItem(pos=(0.0, -radius), angle=180, headLen=10, brush="#7b1fa2", pen=None)
+        )
+        self._add_text("φ: +90° → 0° → −90°", radius * 0.75, -radius * 0.55, "#7b1fa2", (0, 0.5))
         arm = pg.PlotDataItem(
             xy[:, 0], xy[:, 1], pen=pg.mkPen("#444444", width=3), symbol="o", symbolSize=9
         )
         self._add(arm)
-        for name, (x, y) in zip(KEYPOINTS, xy, strict=True):
-            self._add_text(name, x, y, anchor=(0.5, -0.4))
-        scale = float(np.linalg.norm(xy[1])) or 1.0
+        anchors = ((1.1, 0.5), (-0.15, 0.5), (1.1, 0.5))
+        for name, (x, y), anchor in zip(KEYPOINTS, xy, anchors, strict=True):
+            self._add_text(name, x, y, anchor=anchor, bold=True)
+        length = 0.6 * float(np.linalg.norm(xy[1]))  # x points at the elbow: stop short of it
         for axis, colour, label in (((1.0, 0.0), "#c62828", "x"), ((0.0, 1.0), "#2e7d32", "y")):
-            end = np.array(axis) * 0.6 * scale
+            end = np.array(axis) * length
             self._add(pg.PlotDataItem([0, end[0]], [0, end[1]], pen=pg.mkPen(colour, width=2)))
-            self._add_text(label, end[0], end[1], colour=colour, anchor=(0.5, 0.5))
-        for phi_deg in (90, 45, 0, -45, -90):
-            phi = np.deg2rad(phi_deg)
-            ray = 1.15 * scale * np.array([np.cos(phi), np.sin(phi)])
-            self._add(
-                pg.PlotDataItem(
-                    [0, ray[0]],
-                    [0, ray[1]],
-                    pen=pg.mkPen("#9e9e9e", width=1, style=QtCore.Qt.PenStyle.DashLine),
-                )
-            )
-            self._add_text(f"φ={phi_deg:+d}°", ray[0], ray[1], colour="#616161", anchor=(0, 0.5))
-        self._add_text("O", 0.0, 0.0, anchor=(1.2, 0.0))
-        self._add_text(
-            f"ψ = {np.rad2deg(frame.psi):.1f}°", xy[1, 0], xy[1, 1], anchor=(-0.15, 1.4), bold=True
-        )
-        self.autoRange(padding=0.15)
+            self._add_text(label, end[0], end[1], colour=colour, anchor=(0.5, 1.0))
+        self._add_text("O", 0.0, 0.0, anchor=(1.3, 0.0))
+        self.setXRange(-0.6 * reach, 0.9 * reach)
+        self.setYRange(-1.1 * reach, 1.1 * reach)
 
     def _add(self, item: pg.GraphicsObject) -> None:
         self.addItem(item)

@@ -79,6 +79,7 @@ class AnnotationForm(QtWidgets.QGroupBox):
         self.effectiveness.setSpecialValueText("not set")
         self.effectiveness.setDecimals(1)
         self.effectiveness.setSuffix(" %")
+        self.effectiveness.setValue(-1.0)
         self.source = QtWidgets.QLabel("")
         self.source.setObjectName("hint")
         self.notes = QtWidgets.QPlainTextEdit()
@@ -191,6 +192,7 @@ class SessionBrowser(QtWidgets.QWidget):
         self.table.selectionModel().currentRowChanged.connect(self._row_changed)
 
         self.curves = SessionCurves()
+        self.curves.setVisible(False)
         self.curves_title = QtWidgets.QLabel("Select a session to see its φ, r and θ.")
         self.annotation = AnnotationForm()
         self.annotation.save_requested.connect(self.save_annotation)
@@ -279,7 +281,8 @@ class SessionBrowser(QtWidgets.QWidget):
         selected = self.selected_entry()
         self.model.set_entries([*listing.sessions, *listing.broken])
         self.table.resizeColumnsToContents()
-        broken = f", {len(listing.broken)} broken (red)" if listing.broken else ""
+        n_broken = sum(1 for e in listing.broken if e.broken != "recording")
+        broken = f", {n_broken} broken (red)" if n_broken else ""
         self.count.setText(f"{len(listing.sessions)} sessions{broken}")
         if selected is not None:
             self.select(selected.session_id)
@@ -332,6 +335,7 @@ class SessionBrowser(QtWidgets.QWidget):
             times, spherical = session_spherical(session)
         except ValueError as error:
             self.curves.clear()
+            self.curves.setVisible(False)
             self.curves_title.setText(str(error))
             return
         psi = "" if summary.psi is None else f", ψ = {np.rad2deg(summary.psi):.1f}°"
@@ -340,6 +344,7 @@ class SessionBrowser(QtWidgets.QWidget):
             f"garment{psi}, {times.size} samples over {times[-1]:.1f} s"
         )
         self.curves.set_series(times, spherical)
+        self.curves.setVisible(True)
         start = float(session.arms[0].time[0])
         self.curves.set_events(
             [(e.time - start, _event_label(e)) for e in session.events if e.kind in _MARKED]

@@ -57,6 +57,10 @@ COLUMNS: tuple[tuple[str, Callable[[SessionEntry], str], Callable[[SessionEntry]
 )
 
 
+_Index = QtCore.QModelIndex | QtCore.QPersistentModelIndex
+_ROOT = QtCore.QModelIndex()
+
+
 class SessionTableModel(QtCore.QAbstractTableModel):
     """Rows are :class:`SessionEntry` values; broken files show their problem in red."""
 
@@ -78,14 +82,10 @@ class SessionTableModel(QtCore.QAbstractTableModel):
                 return row
         return None
 
-    def rowCount(
-        self, parent: QtCore.QModelIndex | QtCore.QPersistentModelIndex = QtCore.QModelIndex()
-    ) -> int:  # noqa: B008, E501
+    def rowCount(self, parent: _Index = _ROOT) -> int:
         return 0 if parent.isValid() else len(self._entries)
 
-    def columnCount(
-        self, parent: QtCore.QModelIndex | QtCore.QPersistentModelIndex = QtCore.QModelIndex()
-    ) -> int:  # noqa: B008, E501
+    def columnCount(self, parent: _Index = _ROOT) -> int:
         return 0 if parent.isValid() else len(COLUMNS)
 
     def headerData(
@@ -110,6 +110,10 @@ class SessionTableModel(QtCore.QAbstractTableModel):
             return None
         entry = self._entries[index.row()]
         column = index.column()
+        if entry.broken == "recording":  # being written right now: not a problem
+            if role == QtCore.Qt.ItemDataRole.DisplayRole:
+                return {0: entry.file, 1: "● recording now"}.get(column, "")
+            return None
         if entry.broken is not None:
             if role == QtCore.Qt.ItemDataRole.DisplayRole:
                 if column == 0:

@@ -36,6 +36,8 @@ class BackendStatusBar(QtWidgets.QStatusBar):
             self.addPermanentWidget(label)
         self._store_path: Path | None = None
         self._nominal_hz: float | None = None
+        self._info: BackendInfo | None = None
+        self._connected = False
         self._disk_timer = QtCore.QTimer(self)
         self._disk_timer.setInterval(2000)
         self._disk_timer.timeout.connect(self.refresh_disk)
@@ -44,16 +46,21 @@ class BackendStatusBar(QtWidgets.QStatusBar):
     def set_backend(self, info: BackendInfo | None, connected: bool) -> None:
         """Show which backend is in use and whether it is connected."""
         if info is None:
+            self._info = None
             self._set(self.connection, "no backend", bad=True)
             self._nominal_hz = None
             self.rate.setText("control rate —")
             return
-        kind = {"sim": "MuJoCo twin", "real": "FR3 pair", "synthetic": "synthetic"}[info.kind]
-        state = "connected" if connected else "disconnected"
-        self._set(self.connection, f"● {kind} {state}", bad=not connected)
-        self.connection.setToolTip(info.library)
+        self._info, self._connected = info, connected
+        self._show_connection()
         self._nominal_hz = info.control_rate_hz
         self.rate.setText(f"control rate {info.control_rate_hz:.0f} Hz (nominal)")
+
+    def set_connected(self, connected: bool) -> None:
+        """Update only the connection state (the rate shown is kept)."""
+        if self._info is not None and connected != self._connected:
+            self._connected = connected
+            self._show_connection()
 
     def set_capture(self, samples: int, dropped: int, max_gap_s: float, elapsed_s: float) -> None:
         """Show the measured control rate and dropped samples of the running recording."""
@@ -66,6 +73,13 @@ class BackendStatusBar(QtWidgets.QStatusBar):
             f"dropped {dropped} · max gap {max_gap_s * 1000:.1f} ms",
             bad=dropped > 0,
         )
+
+    def _show_connection(self) -> None:
+        assert self._info is not None
+        names = {"sim": "MuJoCo twin", "real": "FR3 pair", "synthetic": "synthetic"}
+        state = "connected" if self._connected else "disconnected"
+        self._set(self.connection, f"● {names[self._info.kind]} {state}", bad=not self._connected)
+        self.connection.setToolTip(self._info.library)
 
     def set_store(self, path: Path | None) -> None:
         """Show the session store in use and its free disk space."""

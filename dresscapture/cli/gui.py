@@ -1,9 +1,74 @@
-"""``dresscapture gui``: the desktop app."""
+"""``dresscapture gui``: the desktop app (PySide6 + pyqtgraph).
+
+The app itself lives in the ``ui`` package and is imported only when this command runs, so the
+core never imports Qt.
+
+Example::
+
+    $ dresscapture gui                          # the MuJoCo twin, store from $DRESSCAPTURE_STORE
+    $ dresscapture gui --backend sim --store sessions --garment loose --psi 128
+    $ dresscapture gui --backend real --store /data/dressing
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
+from pathlib import Path
+
+from dresscapture.errors import DresscaptureError
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add this module's command (not implemented yet: adds nothing)."""
+    """Add the ``gui`` command."""
+    parser = subparsers.add_parser(
+        "gui",
+        help="open the desktop app (record, annotate, retrain, replay)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--backend",
+        choices=("sim", "real", "synthetic"),
+        default="sim",
+        help="the MuJoCo twin (default), the real FR3 pair, or the synthetic test backend",
+    )
+    parser.add_argument(
+        "--store", help="session store folder (default $DRESSCAPTURE_STORE or sessions/)"
+    )
+    parser.add_argument(
+        "--garment", choices=("tight", "loose"), default="tight", help="the twin's garment"
+    )
+    parser.add_argument(
+        "--psi", type=float, default=135.0, help="the twin subject's elbow angle, degrees"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the twin and the expert")
+    parser.add_argument("--operator", default="", help="who is recording (stored per trial)")
+    parser.set_defaults(func=run)
+
+
+def _store(flag: str | None) -> Path:
+    if flag:
+        return Path(flag)
+    return Path(os.environ.get("DRESSCAPTURE_STORE", "sessions"))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Start the app and return its exit status."""
+    try:
+        from ui.app import run as run_app
+        from ui.backends import BackendChoice
+        from ui.main_window import AppConfig
+    except ImportError as error:
+        raise DresscaptureError(
+            f"the desktop app cannot start: {error}; run scripts/setup to install PySide6 and "
+            "pyqtgraph, and on Linux the Qt xcb libraries it lists"
+        ) from error
+    config = AppConfig(
+        backend=BackendChoice(
+            kind=args.backend, garment=args.garment, psi_deg=args.psi, seed=args.seed
+        ),
+        store=_store(args.store),
+        operator=args.operator,
+    )
+    return run_app(config)
