@@ -176,16 +176,23 @@ class MeanBandPlots(pg.GraphicsLayoutWidget):
             self.mean_curves.append(
                 plot.plot(panel.x, panel.mean, pen=style.arm_pen(panel.arm, 2.5))
             )
+            if panel.measured is not None:
+                dashed = pg.mkPen(style.MODEL_COLOR, width=1.5, style=QtCore.Qt.PenStyle.DashLine)
+                self.measured_curves.append(plot.plot(*panel.measured, pen=dashed))
             plot.invertX(panel.x_label.startswith("φ"))  # the sleeve goes from +90° to −90°
             ys = [panel.mean - 2 * panel.std, panel.mean + 2 * panel.std]
             ys += [y for _, y in panel.demos]
+            if panel.measured is not None and panel.measured[1].size:
+                ys.append(panel.measured[1])
             low = min(float(np.nanmin(y)) for y in ys)
             high = max(float(np.nanmax(y)) for y in ys)
             plot.setYRange(low, high, padding=0.08)
             if i == 0:
                 legend = plot.addLegend(offset=(5, 5))
                 legend.addItem(self.demo_curves[-1][0] if self.demo_curves[-1] else upper, "demos")
-                legend.addItem(self.mean_curves[-1], "GMR mean ±2σ")
+                legend.addItem(self.mean_curves[-1], panel.model_label)
+                if self.measured_curves:
+                    legend.addItem(self.measured_curves[-1], "measured")
 
 
 @dataclass(frozen=True)
