@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from PySide6 import QtCore, QtGui, QtWidgets
@@ -21,12 +21,15 @@ from dresscapture.session.live import CaptureStatus
 from dresscapture.session.store import SessionStore
 from ui import backends
 from ui.backends import BackendChoice
+from ui import policy_files
 from ui.error_banner import ErrorBanner
 from ui.record_page import RecordPage
+from ui.replay_panel import ReplayPanel
+from ui.replay_runner import Keypoints, ReplayRunner
 from ui.session_browser import SessionBrowser
 from ui.status_bar import BackendStatusBar
 from ui.tasks import Report, Task
-from ui.training_panel import TrainingPanel
+from ui.training_panel import TrainingOutcome, TrainingPanel
 
 _log = logging.getLogger(__name__)
 
@@ -53,15 +56,19 @@ class MainWindow(QtWidgets.QMainWindow):
         self.backend: Backend | None = None
         self.store = SessionStore(config.store)
         self._connecting: Task | None = None
+        self._policy_task: Task | None = None
 
         self.errors = ErrorBanner()
         self.record = RecordPage()
         self.sessions = SessionBrowser(self.store, operator=config.operator)
-        self.training = TrainingPanel()
+        self.training = TrainingPanel(policy_files.trainer(self.store, config.backend.seed))
+        self.replay = ReplayPanel()
+        self.policy: TrainingOutcome | None = None
         self.tabs = QtWidgets.QTabWidget()
         self.tabs.addTab(self.record, "1  Record")
         self.tabs.addTab(self.sessions, "2  Sessions")
         self.tabs.addTab(self.training, "3  Training")
+        self.tabs.addTab(self.replay, "4  Replay")
         self.tabs.currentChanged.connect(self._tab_changed)
         self.status = BackendStatusBar()
         self.setStatusBar(self.status)
@@ -75,11 +82,15 @@ class MainWindow(QtWidgets.QMainWindow):
         layout.addWidget(self.tabs, 1)
         self.setCentralWidget(central)
 
-        for page in (self.record, self.sessions, self.training):
+        for page in (self.record, self.sessions, self.training, self.replay):
             page.failed.connect(self.errors.show_error)
         self.record.capture_status.connect(self._on_capture_status)
         self.record.recorded.connect(lambda _: self.sessions.refresh())
-        for number in range(1, 4):
+        self.record.keypoints_ready.connect(lambda _: self.replay.refresh())
+        self.training.policy_changed.connect(self._on_policy)
+        self.replay.posture_requested.connect(self.set_twin_posture)
+        self.replay.finished.connect(lambda _: self.sessions.refresh())
+        for number in range(1, 5):
             shortcut = QtGui.QShortcut(QtGui.QKeySequence(f"Ctrl+{number}"), self)
             shortcut.activated.connect(lambda n=number: self.tabs.setCurrentIndex(n - 1))
         QtWidgets.QApplication.instance().installEventFilter(self)  # type: ignore[union-attr]
@@ -87,10 +98,55 @@ class MainWindow(QtWidgets.QMainWindow):
     # -- backend ------------------------------------------------------------------------------
 
     def start(self) -> None:
-        """Connect the configured backend off the GUI thread and list the store."""
+        """Connect the configured backend off the GUI thread, list the store, load the policy."""
         self.sessions.refresh()
-        choice = self.config.backend
+        self._load_policy()
+        self._connect(self.config.backend)
 
+    def _load_policy(self) -> None:
+        store = self.store
+
+        def work(report: Report, cancel: threading.Event) -> TrainingOutcome | None:
+            return policy_files.load_active(store)
+
+        task = Task("load policy", work, self)
+        task.done.connect(lambda outcome: outcome is not None and self._show_loaded(outcome))
+        task.failed.connect(lambda m: self.errors.show_error(f"The active policy: {m}"))
+        self._policy_task = task
+        task.start()
+
+    def _show_loaded(self, outcome: TrainingOutcome) -> None:
+        if self.policy is None:  # a retrain that finished meanwhile wins
+            self.training.show_outcome(outcome)
+            self._on_policy(outcome)
+
+    def _on_policy(self, outcome: TrainingOutcome) -> None:
+        self.policy = outcome
+        self._update_runner()
+
+    def _current_keypoints(self) -> Keypoints | None:
+        kp = self.record.keypoints
+        if kp is None:
+            return None
+        return (kp.wrist.position, kp.elbow.position, kp.shoulder.position)
+
+    def _update_runner(self) -> None:
+        policy = None if self.policy is None else self.policy.policy
+        demos = [] if self.policy is None else list(self.policy.demonstrations)
+        self.replay.set_runner(
+            ReplayRunner(self.backend, policy, demos, self._current_keypoints, self.store)
+        )
+
+    def set_twin_posture(self, psi_deg: float) -> None:
+        """Rebuild the twin with its subject at elbow angle ``psi_deg`` (reconnects)."""
+        if self.record.link.recording or self.replay.running:
+            self.errors.show_error("Stop the recording or replay before changing the posture.")
+            return
+        self._close_backend()
+        self.config = replace(self.config, backend=replace(self.config.backend, psi_deg=psi_deg))
+        self._connect(self.config.backend)
+
+    def _connect(self, choice: BackendChoice) -> None:
         def work(report: Report, cancel: threading.Event) -> Backend:
             report(0.0, f"connecting to the {choice.kind} backend")
             backend = backends.make_backend(choice)
@@ -110,6 +166,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.statusBar().clearMessage()
         self.status.set_backend(backend.info, connected=backend.connected)
         self.record.set_context(backend, self.store)
+        self.replay.scene.set_renderer(backends.renderer_for(backend))
+        self._update_runner()
         self.backend_ready.emit(backend)
 
     def _on_connect_failed(self, message: str) -> None:
@@ -133,7 +191,10 @@ class MainWindow(QtWidgets.QMainWindow):
         if event.type() in (QtCore.QEvent.Type.KeyPress, QtCore.QEvent.Type.KeyRelease):
             if not self.isActiveWindow() or not isinstance(event, QtGui.QKeyEvent):
                 return False
-            if self.tabs.currentWidget() is self.record and self.record.handle_key(event):
+            page = self.tabs.currentWidget()
+            if page is self.record and self.record.handle_key(event):
+                return True
+            if page is self.replay and self.replay.handle_key(event):
                 return True
         elif event.type() == QtCore.QEvent.Type.ApplicationDeactivate and self.record.teleop:
             self.record.teleop.release_all()
@@ -158,8 +219,16 @@ class MainWindow(QtWidgets.QMainWindow):
             self._connecting = None
             if backend is not None and self.backend is None:
                 self.backend = backend
+        self._close_backend()
+
+    def _close_backend(self) -> None:
+        self.replay.stop() if self.replay.running else None
+        self.replay.wait(30.0)
+        self.replay.scene.set_renderer(None)
+        self.record.set_context(None, self.store)
         if self.backend is not None:
             backend, self.backend = self.backend, None
+            self.status.set_backend(None, connected=False)
             try:
                 backend.stop()
             except Exception:

@@ -46,6 +46,7 @@ class RecordingLink(QtCore.QObject):
         self._stopping: Task | None = None
         self._starting: Task | None = None
         self._ended_seen = False
+        self._driven = False
         self._last_keypoints: KeypointSet | None = None
         self.last_result: RecordingResult | None = None
 
@@ -85,6 +86,7 @@ class RecordingLink(QtCore.QObject):
         if self._buffer is not None:
             self._buffer.clear()
         self._ended_seen = False
+        self._driven = driver is not None
         self._last_keypoints = keypoints
         task = Task("start recording", work, self)
         task.done.connect(self._on_started)
@@ -112,7 +114,10 @@ class RecordingLink(QtCore.QObject):
         if self._buffer is not None and update.spherical is not None and update.times.size:
             spherical = update.spherical[:, :2, :].reshape(update.times.size, 6)
             self._buffer.extend(update.times, spherical)
-        self.status.emit(update.status)
+        try:
+            self.status.emit(update.status)
+        except RuntimeError:  # the window is gone; the recorder keeps writing until stopped
+            pass
 
     def capture_keypoint(self, name: str, arm: int) -> np.ndarray:
         """Take a keypoint at ``arm``'s end effector now (raises GeometryError if refused)."""
@@ -148,12 +153,22 @@ class RecordingLink(QtCore.QObject):
         return self._recorder
 
     def note_status(self, status: CaptureStatus) -> None:
-        """Called by the window with each status: ends the link when the recorder ended itself
-        (driver finished, robot error, disk full)."""
-        if status.state is not CaptureState.RECORDING and not self._ended_seen:
+        """Called with each status: stops the recording once its driver finished (the scripted
+        expert is done), and follows a recorder that ended itself (robot error, disk full)."""
+        recorder = self._recorder
+        if recorder is None or self._ended_seen:
+            return
+        if status.state is not CaptureState.RECORDING:
             self._ended_seen = True
-            reason = EndReason.COMPLETED if status.state is CaptureState.ENDED else None
-            self.stop(reason or EndReason.BACKEND_ERROR, status.message)
+            reason = (
+                EndReason.COMPLETED
+                if status.state is CaptureState.ENDED
+                else EndReason.BACKEND_ERROR
+            )
+            self.stop(reason, status.message)
+        elif self._driven and recorder.wait(timeout=0.0):
+            self._ended_seen = True
+            self.stop(EndReason.COMPLETED, "the scripted demonstration finished")
 
     def stop(self, reason: EndReason = EndReason.STOPPED, message: str = "") -> None:
         """Stop the recording off the GUI thread; :attr:`ended` or :attr:`failed` follows."""

@@ -58,6 +58,26 @@ def preview_panels(
                     "generated ±2σ",
                 )
             )
+    if path.n_arms == 2:
+        demo = [(s[0, :, 2] * DEG, s[1, :, 2] * DEG) for s in series]
+        shown = None
+        if measured is not None and measured.shape[0] == 2:
+            shown = (measured[0, :, 2] * DEG, measured[1, :, 2] * DEG)
+        panels.insert(
+            2,
+            CurvePanel(
+                "φ2 over φ1 (arm coupling)",
+                "φ1 (deg)",
+                "φ2 (deg)",
+                demo,
+                path.spherical[0, :, 2] * DEG,
+                path.spherical[1, :, 2] * DEG,
+                std[1, :, 2] * DEG,
+                1,
+                shown,
+                "generated ±2σ",
+            ),
+        )
     return panels
 
 
@@ -78,7 +98,7 @@ class ReplayPanel(QtWidgets.QWidget):
         self._task: Task | None = None
 
         self.from_keypoints = QtWidgets.QRadioButton("the current keypoints")
-        self.from_slider = QtWidgets.QRadioButton("the twin's subject at ψ =")
+        self.from_slider = QtWidgets.QRadioButton("the twin's subject, elbow angle ψ:")
         self.from_keypoints.setChecked(True)
         self.psi = QtWidgets.QSlider(QtCore.Qt.Orientation.Horizontal)
         self.psi.setRange(1100, 1600)  # tenths of a degree: the twin's 110°–160°
@@ -115,19 +135,19 @@ class ReplayPanel(QtWidgets.QWidget):
         self.result_text.setWordWrap(True)
 
         self.plots = MeanBandPlots()
-        self.plots.COLUMNS = 2
         self.scene = SceneView()
         self.scene.failed.connect(self.failed)
 
         controls = QtWidgets.QGroupBox("Replay")
         form = QtWidgets.QFormLayout(controls)
         slider_row = QtWidgets.QHBoxLayout()
-        slider_row.addWidget(self.from_slider)
+        slider_row.addSpacing(22)
         slider_row.addWidget(self.psi, 1)
         slider_row.addWidget(self.psi_label)
         slider_row.addWidget(self.apply_psi)
         posture_box = QtWidgets.QVBoxLayout()
         posture_box.addWidget(self.from_keypoints)
+        posture_box.addWidget(self.from_slider)
         posture_box.addLayout(slider_row)
         posture_box.addWidget(self.posture)
         form.addRow("posture from", posture_box)
@@ -185,8 +205,9 @@ class ReplayPanel(QtWidgets.QWidget):
             widget.setEnabled(not self.running)
         if self.runner is not None:
             self.posture.setText(self.runner.posture_text())
-            if not ready:
-                self.plan_text.setText(self.runner.not_ready_reason())
+            reason = self.runner.not_ready_reason()
+            if reason or self.preview is None:
+                self.plan_text.setText(reason or "Preview the path to check its plan.")
 
     def refresh(self) -> None:
         """Re-read what the runner knows (after new keypoints, policy or backend)."""

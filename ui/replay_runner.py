@@ -20,6 +20,7 @@ from dresscapture.errors import BackendError, SafetyError
 from dresscapture.policy import BimanualPolicy, Demonstration, GeneratedPath
 from dresscapture.replay import Replay, ReplayResult, SafetyLimits, Workspace, plan_replay
 from dresscapture.robots.base import Backend, Mode
+from dresscapture.session.store import SessionStore
 
 FloatArray = NDArray[np.float64]
 Keypoints = tuple[FloatArray, FloatArray, FloatArray]
@@ -72,8 +73,10 @@ class ReplayRunner:
         policy: BimanualPolicy | None,
         demonstrations: Sequence[Demonstration],
         keypoints: Callable[[], Keypoints | None],
+        store: SessionStore | None = None,
     ) -> None:
         self.backend = backend
+        self.store = store
         self.policy = policy
         self.demonstrations = list(demonstrations)
         self._keypoints = keypoints

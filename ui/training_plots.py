@@ -104,6 +104,9 @@ class CurvePanel:
         Model mean and standard deviation at ``x``, display units.
     arm : int
         Colour of the model curve.
+    measured : (x (K,), y (K,)), optional
+    model_label : str
+        Legend text of the model curve.
     """
 
     title: str
@@ -114,6 +117,9 @@ class CurvePanel:
     mean: FloatArray
     std: FloatArray
     arm: int = 0
+    measured: tuple[FloatArray, FloatArray] | None = None
+    """What was executed (x, y), drawn dashed over the model, display units."""
+    model_label: str = "GMR mean ±2σ"
 
 
 class MeanBandPlots(pg.GraphicsLayoutWidget):
@@ -125,6 +131,7 @@ class MeanBandPlots(pg.GraphicsLayoutWidget):
         super().__init__(parent)
         self.mean_curves: list[pg.PlotDataItem] = []
         self.demo_curves: list[list[pg.PlotDataItem]] = []
+        self.measured_curves: list[pg.PlotDataItem] = []
 
     def show_panels(
         self,
@@ -135,7 +142,7 @@ class MeanBandPlots(pg.GraphicsLayoutWidget):
         """Draw ``panels``; with ``demo_psi_deg`` also a plot of the demonstrations' elbow
         angles and the angle the panels are drawn at (``psi_deg``)."""
         self.clear()
-        self.mean_curves, self.demo_curves = [], []
+        self.mean_curves, self.demo_curves, self.measured_curves = [], [], []
         if demo_psi_deg:
             n = len(panels)
             plot = self.addPlot(row=n // self.COLUMNS, col=n % self.COLUMNS)

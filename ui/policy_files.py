@@ -1,0 +1,82 @@
+"""Where the app keeps policies: ``<store>/policies/policy-<UTC time>.npz``, the newest active.
+
+Retraining never overwrites: each run writes a new file (saved by the core with its provenance)
+and the previous ones stay, so an operator can go back to any of them with
+``dresscapture replay --policy FILE``. Reading and writing the files is the core's
+(:meth:`BimanualPolicy.save` / :meth:`BimanualPolicy.load`); this module only names them.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import threading
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from dresscapture.errors import SessionError
+from dresscapture.policy import BimanualPolicy, Demonstration
+from dresscapture.session.reader import read_session
+from dresscapture.session.store import SessionStore
+from dresscapture.session.training import demonstration_from_session, train_from_store
+from ui.training_panel import TrainingOutcome
+
+POLICY_FOLDER = "policies"
+
+
+def policies_dir(store: SessionStore) -> Path:
+    return store.root / POLICY_FOLDER
+
+
+def new_policy_path(store: SessionStore, now: dt.datetime | None = None) -> Path:
+    """A fresh file name that sorts after every earlier policy of the store."""
+    moment = (now or dt.datetime.now(dt.UTC)).astimezone(dt.UTC)
+    folder = policies_dir(store)
+    path = folder / f"policy-{moment:%Y%m%dT%H%M%S%fZ}.npz"
+    return path
+
+
+def latest_policy(store: SessionStore) -> Path | None:
+    """The active (newest) policy file of the store, if any."""
+    folder = policies_dir(store)
+    files = sorted(folder.glob("policy-*.npz")) if folder.is_dir() else []
+    return files[-1] if files else None
+
+
+def demonstrations_of(store: SessionStore, session_ids: Sequence[str]) -> list[Demonstration]:
+    """The demonstrations of the named sessions that are still in the store (for plots)."""
+    demos = []
+    for session_id in session_ids:
+        try:
+            demos.append(demonstration_from_session(read_session(store.path_of(session_id))))
+        except SessionError:
+            continue  # moved out or broken since: the plots show the others
+    return demos
+
+
+def load_active(store: SessionStore) -> TrainingOutcome | None:
+    """The active policy with its demonstrations, or ``None`` if the store has none yet."""
+    path = latest_policy(store)
+    if path is None:
+        return None
+    policy = BimanualPolicy.load(path)
+    names = [d.name for d in policy.report.demonstrations]
+    return TrainingOutcome(policy, demonstrations_of(store, names), path)
+
+
+def trainer(
+    store: SessionStore, seed: int = 0
+) -> Callable[[Callable[[str, float], None], threading.Event, bool], TrainingOutcome]:
+    """The training panel's function: ``dresscapture train`` on the store, into a new file."""
+
+    def train(
+        progress: Callable[[str, float], None], cancel: threading.Event, held_out: bool
+    ) -> TrainingOutcome:
+        output = new_policy_path(store)
+        output.parent.mkdir(parents=True, exist_ok=True)
+        run = train_from_store(
+            store, output, seed=seed, progress=progress, cancel=cancel, held_out=held_out
+        )
+        policy: BimanualPolicy = run.policy
+        return TrainingOutcome(policy, demonstrations_of(store, run.sessions), run.output)
+
+    return train
