@@ -34,8 +34,9 @@ FloatArray = NDArray[np.float64]
 
 _log = logging.getLogger(__name__)
 
-#: Window over which the measured end-effector speed is taken, seconds (robot clock).
-SPEED_WINDOW = 0.01
+#: Window over which the measured end-effector speed is taken, seconds (robot clock): 20
+#: control cycles, long enough that one late or early sample does not read as a speed spike.
+SPEED_WINDOW = 0.02
 
 
 class EndReason(enum.Enum):
@@ -71,7 +72,7 @@ class ReplayResult:
         Measured end-effector positions of the moving arms, world frame, m.
     arms : tuple of int
     peak_speed : ndarray, shape (A,)
-        Highest measured end-effector speed of each moving arm (over a 10 ms window), m/s.
+        Highest measured end-effector speed of each moving arm (over a 20 ms window), m/s.
     max_deviation : ndarray, shape (A,)
         Largest distance from the planned position at the same time, m.
     stop_latency : float or None

@@ -1,0 +1,346 @@
+"""One FR3 arm and its hand through franky: connection, state reader, motions, gripper.
+
+The 1 kHz control loop is franky's C++ thread; no Python runs inside it (no per-cycle Python
+callbacks). A reader thread copies franky's newest state out of its buffer as fast as the robot
+clock advances and hands it to the backend, tagged with the robot's own millisecond clock, so a
+state the reader missed shows as a gap and never delays the robot.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dresscapture.errors import BackendError
+from dresscapture.robots.base import ArmState
+from dresscapture.robots.franka import messages
+from dresscapture.robots.franka.config import FrankaArmConfig, FrankaConfig
+
+FloatArray = NDArray[np.float64]
+
+_log = logging.getLogger(__name__)
+
+#: How often the reader asks franky whether a running motion failed, s.
+_POLL_MOTION_PERIOD = 0.005
+#: Pause between two state reads, s: short while waiting for the next cycle, longer right after
+#: a fresh state (the robot clock advances every 1 ms).
+_READ_PAUSE = 0.0002
+_FRESH_PAUSE = 0.0006
+
+StateSink = Callable[[int, int, ArmState], None]
+FaultSink = Callable[[int, BackendError], None]
+
+
+def import_franky() -> Any:
+    """The franky module, or a :class:`BackendError` saying how to install it."""
+    try:
+        import franky
+    except ImportError as error:
+        raise BackendError(
+            "the real-arm backend needs franky (the franky-control package); run scripts/setup, "
+            f"or `pip install franky-control` ({error})"
+        ) from error
+    return franky
+
+
+def _scheduling() -> tuple[int, int] | None:
+    """The calling thread's scheduling policy and priority (None where unsupported)."""
+    if not hasattr(os, "sched_getscheduler"):
+        return None
+    return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+
+
+def _raise_scheduling() -> None:
+    """Put the calling thread at realtime (FIFO) priority if permitted; otherwise leave it."""
+    if not hasattr(os, "sched_setscheduler"):
+        return
+    try:
+        top = os.sched_get_priority_max(os.SCHED_FIFO)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(top))
+    except OSError:
+        _log.debug("no realtime priority for the control thread (not permitted)")
+
+
+def _restore_scheduling(saved: tuple[int, int] | None) -> None:
+    if saved is None or _scheduling() == saved:
+        return
+    try:
+        os.sched_setscheduler(0, saved[0], os.sched_param(saved[1]))
+    except OSError as error:  # pragma: no cover - lowering one's own priority is always allowed
+        _log.warning("could not restore the thread's scheduling policy: %s", error)
+
+
+class FrankaArm:
+    """One connected arm. Created by :class:`~dresscapture.robots.franka.FrankaBackend`."""
+
+    def __init__(
+        self,
+        index: int,
+        config: FrankaArmConfig,
+        shared: FrankaConfig,
+        on_state: StateSink,
+        on_fault: FaultSink,
+    ) -> None:
+        self.index = index
+        self.config = config
+        self.shared = shared
+        self._on_state = on_state
+        self._on_fault = on_fault
+        self._franky: Any = None
+        self.robot: Any = None
+        self.hand: Any = None
+        self.width = 0.0
+        self.max_width = 0.08
+        self.t0_ms = 0
+        self.last_ms = 0
+        self.last_state_wall = 0.0
+        self.latest: ArmState | None = None
+        self.in_motion = threading.Event()
+        self.stop_requested = threading.Event()
+        self._running = threading.Event()
+        self._threads: list[threading.Thread] = []
+
+    @property
+    def name(self) -> str:
+        return self.config.name
+
+    @property
+    def host(self) -> str:
+        return self.config.host
+
+    # -- connection ---------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        """Connect robot and hand, configure limits, start the reader threads."""
+        franky = self._franky = import_franky()
+        shared = self.shared
+        realtime = (
+            franky.RealtimeConfig.Enforce if shared.realtime else franky.RealtimeConfig.Ignore
+        )
+        policy = _scheduling()
+        try:
+            robot = franky.Robot(
+                self.host,
+                realtime_config=realtime,
+                default_torque_threshold=shared.torque_threshold,
+                default_force_threshold=shared.force_threshold,
+            )
+        except Exception as error:
+            raise messages.explain_connect(error, self.name, self.host) from error
+        finally:
+            # libfranka raises the *calling* thread to realtime priority where it may; only its
+            # own control thread should run there, not the caller (the CLI or the app).
+            _restore_scheduling(policy)
+        self.robot = robot
+        try:
+            robot.translation_velocity_limit.set(shared.max_speed)
+            robot.translation_acceleration_limit.set(shared.max_acceleration)
+            robot.translation_jerk_limit.set(shared.max_jerk)
+            if self.config.guiding == "robot":
+                robot.set_guiding_mode([True] * 6, True)
+            if self.config.gripper:
+                self.hand = franky.Gripper(self.host)
+                self.width = float(self.hand.width)
+                self.max_width = float(self.hand.max_width)
+            first = robot.state
+        except Exception as error:
+            self.close()
+            raise messages.explain_connect(error, self.name, self.host) from error
+        if robot.has_errors:
+            _log.warning(
+                "arm %r reports errors at connect: %s; run `dresscapture robot recover`",
+                self.name,
+                first.current_errors,
+            )
+        self.t0_ms = self.last_ms = int(first.time.to_msec())
+        self.latest = self._convert(first)
+        self.last_state_wall = time.monotonic()
+        self._running.set()
+        self._threads = [
+            threading.Thread(
+                target=self._read_states, name=f"franka-{self.name}-state", daemon=True
+            )
+        ]
+        if self.hand is not None:
+            self._threads.append(
+                threading.Thread(
+                    target=self._read_hand, name=f"franka-{self.name}-hand", daemon=True
+                )
+            )
+        for thread in self._threads:
+            thread.start()
+
+    def close(self) -> None:
+        """Stop the readers and release robot and hand. Safe to call twice."""
+        self._running.clear()
+        for thread in self._threads:
+            if thread is not threading.current_thread():
+                thread.join(timeout=2.0)
+        self._threads = []
+        # franky's destructors stop a running motion and join its control thread.
+        self.robot = None
+        self.hand = None
+
+    # -- state --------------------------------------------------------------------------------
+
+    def _convert(self, state: Any) -> ArmState:
+        return ArmState(
+            q=np.array(state.q, dtype=np.float64),
+            dq=np.array(state.dq, dtype=np.float64),
+            tau=np.array(state.tau_J, dtype=np.float64),
+            ee_pose=self.config.base_pose @ state.O_T_EE.matrix,
+            gripper_width=self.width,
+        )
+
+    def _read_states(self) -> None:
+        next_poll = 0.0
+        while self._running.is_set():
+            try:
+                state = self.robot.state
+            except Exception as error:
+                if self._running.is_set():
+                    self._on_fault(
+                        self.index, messages.explain_lost(self.name, self.host, str(error))
+                    )
+                return
+            ms = int(state.time.to_msec())
+            fresh = ms != self.last_ms
+            if fresh:
+                self.last_ms = ms
+                self.last_state_wall = time.monotonic()
+                self.latest = self._convert(state)
+                self._on_state(self.index, ms, self.latest)
+            now = time.monotonic()
+            if self.in_motion.is_set() and now >= next_poll:
+                next_poll = now + _POLL_MOTION_PERIOD
+                self._poll_motion()
+            # The next state is due a control cycle after a fresh one.
+            time.sleep(_FRESH_PAUSE if fresh else _READ_PAUSE)
+
+    def _poll_motion(self) -> None:
+        try:
+            # True once the motion ended; raises what ended it (a reflex, a lost connection).
+            if self.robot.join_motion(timeout=0.0):
+                self.in_motion.clear()
+        except Exception as error:
+            self.in_motion.clear()
+            if self.stop_requested.is_set() and messages.is_preemption(error):
+                return
+            self._on_fault(self.index, messages.explain_motion(error, self.name, self.host))
+
+    def _read_hand(self) -> None:
+        while self._running.is_set():
+            try:
+                self.width = float(self.hand.width)
+            except Exception as error:  # the robot reader reports a lost connection
+                _log.debug("hand of %r: %s", self.name, error)
+                return
+            time.sleep(0.02)
+
+    # -- motions ------------------------------------------------------------------------------
+
+    def start(self, motion: Any) -> None:
+        """Start ``motion`` asynchronously in franky's C++ control thread.
+
+        franky creates that thread from the calling one, so the caller is raised to realtime
+        priority around the call where the system permits it (as libfranka does for its control
+        loop) — the control thread inherits it — and lowered again at once.
+        """
+        self.stop_requested.clear()
+        try:
+            self.robot.move(motion, asynchronous=True)
+        except Exception as error:
+            raise messages.explain_motion(error, self.name, self.host) from error
+        self.in_motion.set()
+
+    def zero_torque_motion(self, lower: FloatArray, upper: FloatArray) -> Any:
+        """A gravity-compensated zero-torque controller with soft joint-limit repulsion."""
+        return self._franky.SimpleTorqueMotion(
+            initial_torque=np.zeros(7),
+            signal_timeout=None,
+            lower_joint_limits=np.asarray(lower, dtype=np.float64),
+            upper_joint_limits=np.asarray(upper, dtype=np.float64),
+        )
+
+    def waypoint_motion(
+        self, times_ms: NDArray[np.int64], poses: FloatArray, velocities: FloatArray, factor: float
+    ) -> Any:
+        """A Cartesian waypoint motion through ``poses`` (M, 4, 4) in the base frame.
+
+        ``times_ms`` (M,) are the planned arrival times (robot ms from the start, strictly
+        increasing, the first > 0); ``velocities`` (M, 3) the planned linear velocities (m/s);
+        ``factor`` scales franky's Cartesian limits (velocity, acceleration, jerk).
+        """
+        franky = self._franky
+        waypoints = []
+        previous = 0
+        for ms, pose, vel in zip(times_ms, poses, velocities, strict=True):
+            twist = franky.Twist(np.asarray(vel, dtype=np.float64), np.zeros(3))
+            target = franky.CartesianState(
+                franky.RobotPose(franky.Affine(pose)), franky.RobotVelocity(twist)
+            )
+            waypoints.append(
+                franky.CartesianWaypoint(target, minimum_time=franky.Duration(int(ms - previous)))
+            )
+            previous = int(ms)
+        return franky.CartesianWaypointMotion(
+            waypoints, relative_dynamics_factor=franky.RelativeDynamicsFactor(factor, 1.0, 1.0)
+        )
+
+    def stop(self) -> None:
+        """Halt the running motion (franky's ``stop``); the robot then holds its pose."""
+        self.stop_requested.set()
+        robot = self.robot
+        if robot is None:
+            return
+        try:
+            robot.stop()
+        except Exception as error:
+            raise messages.explain_motion(error, self.name, self.host) from error
+        self._join()
+
+    def _join(self) -> None:
+        try:
+            self.robot.join_motion(timeout=1.0)
+        except Exception as error:
+            if not messages.is_preemption(error):
+                raise messages.explain_motion(error, self.name, self.host) from error
+        finally:
+            self.in_motion.clear()
+
+    def recover(self) -> bool:
+        """Automatic error recovery; True when the robot reports no errors afterwards."""
+        try:
+            return bool(self.robot.recover_from_errors())
+        except Exception as error:
+            raise messages.explain_motion(error, self.name, self.host) from error
+
+    def grip(self, grasp: bool) -> bool:
+        """Open the hand or grasp the garment; True when it ended as asked."""
+        if self.hand is None:
+            raise BackendError(f'arm {self.name!r} has no hand configured ("gripper": false)')
+        shared = self.shared
+        try:
+            if grasp:
+                return bool(
+                    self.hand.grasp(
+                        shared.grasp_width,
+                        shared.gripper_speed,
+                        shared.grasp_force,
+                        epsilon_inner=shared.grasp_epsilon,
+                        epsilon_outer=shared.grasp_epsilon,
+                    )
+                )
+            return bool(self.hand.move(self.max_width, shared.gripper_speed))
+        except Exception as error:
+            raise BackendError(
+                f"hand of arm {self.name!r} at {self.host}: the robot said: {error}. Check that "
+                "nothing blocks the fingers, then run `dresscapture robot recover`"
+            ) from error

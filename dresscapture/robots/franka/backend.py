@@ -1,0 +1,387 @@
+"""The real FR3 pair behind the backend protocol, through franky.
+
+Each arm is addressed by its own host (:class:`FrankaArmConfig`). States of both arms are merged
+into one :class:`RobotState` per control cycle of arm 0: ``seq`` is arm 0's robot clock in
+milliseconds since ``connect()``, arm 1 contributes its newest state of that moment.
+
+A fault on either arm — a reflex, an error the robot reports, or no state for
+``stall_timeout`` — stops the other arm at once, and :meth:`drain` raises it as
+:class:`BackendError` until :meth:`recover` clears it.
+
+Example::
+
+    with FrankaBackend(FrankaConfig.from_file("robots.json")) as robot:
+        robot.set_mode(Mode.GUIDING)
+        states = robot.drain(timeout=0.1)
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor, wait
+from dataclasses import dataclass
+
+import numpy as np
+
+from dresscapture.errors import BackendError
+from dresscapture.kinematics import ArmKinematics
+from dresscapture.robots.base import (
+    ArmInfo,
+    ArmState,
+    Backend,
+    BackendInfo,
+    Gripper,
+    Mode,
+    RobotState,
+    TimedPath,
+)
+from dresscapture.robots.franka import messages
+from dresscapture.robots.franka.arm import FrankaArm
+from dresscapture.robots.franka.config import FrankaConfig
+from dresscapture.robots.franka.pairing import ClockPairing
+
+_log = logging.getLogger(__name__)
+
+#: States kept for :meth:`FrankaBackend.drain` (60 s at 1 kHz); older ones are dropped.
+_BUFFER = 60_000
+
+
+@dataclass(frozen=True)
+class StopReport:
+    """Timing of the last :meth:`FrankaBackend.stop`, seconds on the monotonic wall clock."""
+
+    requested: float
+    sent: tuple[float, ...]
+    """When each arm's stop command was handed to franky."""
+    acknowledged: tuple[float, ...]
+    """When each arm's stop command returned."""
+
+    @property
+    def send_spread(self) -> float:
+        """Time from the request until the *last* arm's command was sent, s."""
+        return max(self.sent) - self.requested
+
+    @property
+    def latency(self) -> float:
+        """Time from the request until every arm acknowledged, s."""
+        return max(self.acknowledged) - self.requested
+
+
+class FrankaBackend(Backend):
+    """Two FR3 arms through franky (see the module docstring)."""
+
+    def __init__(self, config: FrankaConfig) -> None:
+        self.config = config
+        self._kin = ArmKinematics.fr3()
+        self._arms = [
+            FrankaArm(i, arm, config, self._on_state, self._on_fault)
+            for i, arm in enumerate(config.arms)
+        ]
+        self._connected = False
+        self._mode = Mode.IDLE
+        self._lock = threading.Lock()
+        self._ready = threading.Condition(self._lock)
+        self._buffer: collections.deque[RobotState] = collections.deque(maxlen=_BUFFER)
+        self._pairing = [ClockPairing() for _ in self._arms]  # [0] unused: arm 0 is the clock
+        self._newest_state: RobotState | None = None
+        self._fault: BackendError | None = None
+        self._follow_arms: tuple[int, ...] = ()
+        self._pool: ThreadPoolExecutor | None = None
+        self._monitor: threading.Thread | None = None
+        self._closing = threading.Event()
+        self.last_stop: StopReport | None = None
+
+    # -- protocol: identity -------------------------------------------------------------------
+
+    @property
+    def info(self) -> BackendInfo:
+        arms = tuple(
+            ArmInfo(
+                name=a.name, base_pose=a.base_pose, version=f"franky {messages.franky_version()}"
+            )
+            for a in self.config.arms
+        )
+        extra = {f"arm{i}.host": a.host for i, a in enumerate(self.config.arms)}
+        extra.update({f"arm{i}.guiding": a.guiding for i, a in enumerate(self.config.arms)})
+        return BackendInfo(
+            kind="real",
+            control_rate_hz=1000.0,
+            arms=arms,
+            library=f"franky-control {messages.franky_version()}",
+            extra=extra,
+        )
+
+    @property
+    def connected(self) -> bool:
+        return self._connected
+
+    @property
+    def mode(self) -> Mode:
+        return self._mode
+
+    # -- connection ---------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        if self._connected:
+            return
+        self._fault = None
+        self._buffer.clear()
+        try:
+            for arm in self._arms:
+                arm.connect()
+        except BackendError:
+            for arm in self._arms:
+                arm.close()
+            raise
+        self._pool = ThreadPoolExecutor(
+            max_workers=len(self._arms), thread_name_prefix="franka-stop"
+        )
+        self._pairing = [ClockPairing() for _ in self._arms]
+        self._connected = True
+        self._mode = Mode.IDLE
+        self._closing.clear()
+        self._monitor = threading.Thread(target=self._watch, name="franka-watchdog", daemon=True)
+        self._monitor.start()
+        _log.info("connected to %s", ", ".join(f"{a.name} ({a.host})" for a in self._arms))
+
+    def close(self) -> None:
+        if not self._connected:
+            return
+        self._closing.set()
+        if self._monitor is not None:
+            self._monitor.join(timeout=2.0)
+        for arm in self._arms:
+            if arm.in_motion.is_set():
+                try:
+                    arm.stop()
+                except BackendError:
+                    _log.exception("stopping arm %r while closing failed", arm.name)
+            arm.close()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+        self._connected = False
+        self._mode = Mode.IDLE
+
+    # -- states -------------------------------------------------------------------------------
+
+    def _on_state(self, index: int, ms: int, state: ArmState) -> None:
+        with self._ready:
+            if index != 0:
+                self._pairing[index].add(ms, state)
+                return
+            others = [p.pick(ms) for p in self._pairing[1:]]
+            if any(s is None for s in others):
+                return
+            seq = ms - self._arms[0].t0_ms
+            arms = (state, *(s for s in others if s is not None))
+            robot_state = RobotState(seq=seq, time=seq / 1000.0, arms=arms)
+            self._newest_state = robot_state
+            self._buffer.append(robot_state)
+            self._ready.notify_all()
+
+    def _on_fault(self, index: int, error: BackendError) -> None:
+        with self._ready:
+            first = self._fault is None
+            if first:
+                self._fault = error
+            self._ready.notify_all()
+        if not first:
+            return
+        _log.error("%s", error)
+        # Halt every other arm at once; the faulty one has already stopped (or is gone).
+        for arm in self._arms:
+            if arm.index != index and arm.in_motion.is_set():
+                try:
+                    arm.stop()
+                except BackendError:
+                    _log.exception("stopping arm %r after a fault on another arm failed", arm.name)
+        self._mode = Mode.IDLE
+
+    def _watch(self) -> None:
+        """Treat an arm whose robot clock stopped advancing as disconnected."""
+        timeout = self.config.stall_timeout
+        while not self._closing.wait(0.01):
+            now = time.monotonic()
+            for arm in self._arms:
+                silent = now - arm.last_state_wall
+                if silent > timeout and self._fault is None:
+                    self._on_fault(
+                        arm.index,
+                        messages.explain_lost(
+                            arm.name, arm.host, f"no state for {silent * 1000:.0f} ms"
+                        ),
+                    )
+
+    def read_state(self) -> RobotState:
+        self.require_connected()
+        with self._lock:
+            if self._fault is not None:
+                raise self._fault
+            state = self._newest_state
+        if state is None:
+            arms = tuple(a.latest for a in self._arms if a.latest is not None)
+            return RobotState(seq=0, time=0.0, arms=arms)
+        return state
+
+    def drain(self, timeout: float = 0.1) -> list[RobotState]:
+        self.require_connected()
+        with self._ready:
+            if not self._buffer and self._fault is None and timeout > 0:
+                self._ready.wait(timeout)
+            if self._fault is not None:
+                raise self._fault
+            states = list(self._buffer)
+            self._buffer.clear()
+        return states
+
+    # -- modes and motions --------------------------------------------------------------------
+
+    def _check_usable(self) -> None:
+        self.require_connected()
+        if self._fault is not None:
+            raise BackendError(f"{self._fault} (the arms refuse new commands until recovered)")
+
+    def _halt_all(self) -> None:
+        for arm in self._arms:
+            if arm.in_motion.is_set() or (arm.robot is not None and arm.robot.is_in_control):
+                arm.stop()
+
+    def set_mode(self, mode: Mode) -> None:
+        self._check_usable()
+        if mode is Mode.FOLLOW:
+            raise BackendError("FOLLOW is entered by follow(path), not by set_mode()")
+        self._halt_all()
+        if mode is Mode.GUIDING:
+            for arm in self._arms:
+                if arm.config.guiding == "zero-torque":
+                    arm.start(arm.zero_torque_motion(self._kin.lower, self._kin.upper))
+                # "robot": no FCI motion; the operator guides with the buttons at the flange.
+        self._mode = mode
+
+    def follow(self, path: TimedPath) -> None:
+        self._check_usable()
+        ms = np.round(path.times * 1000.0).astype(np.int64)
+        keep = _waypoint_samples(ms, self.config.waypoint_period_ms)
+        speed = np.linalg.norm(np.diff(path.positions, axis=1), axis=-1) / np.diff(path.times)
+        peak = float(speed.max())
+        if peak > self.config.max_speed:
+            raise BackendError(
+                f"the path's peak speed {peak:.3f} m/s exceeds this backend's limit "
+                f"{self.config.max_speed:.3f} m/s; plan it with dresscapture.replay"
+            )
+        factor = float(np.clip(peak * 1.05 / self.config.max_speed, 1e-3, 1.0))
+        limit = 0.98 * factor * self.config.max_speed
+        self._halt_all()
+        motions = []
+        for row, index in enumerate(path.arms):
+            arm = self._arms[index]
+            current = arm.latest
+            if current is None:
+                raise BackendError(f"arm {arm.name!r} has delivered no state yet")
+            base_inv = np.linalg.inv(arm.config.base_pose)
+            world = path.positions[row]
+            start = current.ee_position
+            if np.linalg.norm(world[0] - start) > 0.01:
+                raise BackendError(
+                    f"the path for arm {arm.name!r} starts {np.linalg.norm(world[0] - start):.3f} m "
+                    "from the arm; plan the approach with dresscapture.replay"
+                )
+            poses = np.repeat((base_inv @ current.ee_pose)[None], world.shape[0], axis=0)
+            poses[:, :3, 3] = world @ base_inv[:3, :3].T + base_inv[:3, 3]
+            if path.orientations is not None:
+                poses[:, :3, :3] = base_inv[:3, :3] @ _quat_to_matrix(path.orientations[row])
+            vel = np.gradient(poses[:, :3, 3], path.times, axis=0)
+            vel[0] = vel[-1] = 0.0
+            norm = np.linalg.norm(vel, axis=-1, keepdims=True)
+            vel = np.where(norm > limit, vel * limit / np.maximum(norm, 1e-12), vel)
+            motions.append((arm, arm.waypoint_motion(ms[keep], poses[keep], vel[keep], factor)))
+        # Start both arms back to back: the motions were built beforehand.
+        for arm, motion in motions:
+            arm.start(motion)
+        self._follow_arms = tuple(path.arms)
+        self._mode = Mode.FOLLOW
+
+    def motion_finished(self) -> bool:
+        if self._mode is not Mode.FOLLOW:
+            return True
+        if any(self._arms[i].in_motion.is_set() for i in self._follow_arms):
+            return False
+        self._mode = Mode.IDLE
+        return True
+
+    def stop(self) -> None:
+        """Halt both arms now: both stop commands go out in parallel threads."""
+        if not self._connected:
+            return
+        requested = time.monotonic()
+        sent = [requested] * len(self._arms)
+        acked = [requested] * len(self._arms)
+        errors: list[BackendError] = []
+
+        def halt(arm: FrankaArm) -> None:
+            sent[arm.index] = time.monotonic()
+            try:
+                arm.stop()
+            except BackendError as error:
+                errors.append(error)
+            acked[arm.index] = time.monotonic()
+
+        assert self._pool is not None
+        done, _ = wait([self._pool.submit(halt, arm) for arm in self._arms], timeout=3.0)
+        self.last_stop = StopReport(requested, tuple(sent), tuple(acked))
+        self._mode = Mode.HOLD if not errors and self._fault is None else Mode.IDLE
+        if len(done) != len(self._arms):
+            raise BackendError(
+                "an arm did not acknowledge the stop within 3 s; use the emergency stop"
+            )
+        if errors and self._fault is None:
+            raise errors[0]
+
+    def recover(self) -> None:
+        """Automatic error recovery on both arms; reconnects an arm whose connection was lost."""
+        self.require_connected()
+        with self._lock:
+            fault, self._fault = self._fault, None
+        lost = fault is not None and "lost the connection" in str(fault)
+        if lost:
+            self.close()
+            self.connect()
+            return
+        failed = [arm.name for arm in self._arms if not arm.recover()]
+        if failed:
+            raise BackendError(
+                f"automatic error recovery did not clear the errors of {', '.join(failed)}; "
+                "check the robot's Desk for the error, release the emergency stop, and retry"
+            )
+        self._mode = Mode.IDLE
+
+    def gripper(self, arm: int, command: Gripper) -> bool:
+        self._check_usable()
+        return self._arms[arm].grip(command is Gripper.GRASP)
+
+
+def _waypoint_samples(ms: np.ndarray, period_ms: int) -> np.ndarray:
+    """Mask of the samples sent as waypoints: about one per ``period_ms``, always the last.
+
+    The start (where the arm is) is never a waypoint. Ruckig interpolates between waypoints with
+    the planned velocities, so a smooth path needs few; every waypoint switch costs the
+    generator a replanning step.
+    """
+    keep = np.zeros(ms.size, dtype=bool)
+    last = ms[0]
+    for k in range(1, ms.size - 1):
+        if ms[k] - last >= period_ms:
+            keep[k] = True
+            last = ms[k]
+    keep[-1] = True
+    return keep
+
+
+def _quat_to_matrix(quats: np.ndarray) -> np.ndarray:
+    """Rotation matrices (M, 3, 3) of unit quaternions (M, 4) ``(w, x, y, z)``."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(np.asarray(quats)[:, [1, 2, 3, 0]]).as_matrix()

@@ -1,0 +1,128 @@
+"""Configuration of the real FR3 pair: one host per arm, its base pose, how it is guided.
+
+Example::
+
+    config = FrankaConfig(arms=(
+        FrankaArmConfig(name="left", host="172.16.0.2", base_pose=T_world_left),
+        FrankaArmConfig(name="right", host="172.16.1.2", base_pose=T_world_right),
+    ))
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dresscapture.errors import BackendError
+from dresscapture.replay.limits import HARD_MAX_SPEED
+from dresscapture.robots.base import N_ARMS
+
+FloatArray = NDArray[np.float64]
+
+Guiding = Literal["zero-torque", "robot"]
+
+
+@dataclass(frozen=True)
+class FrankaArmConfig:
+    """One FR3 arm."""
+
+    name: str
+    """Operator-facing name, e.g. ``"left"``."""
+    host: str
+    """Host name or IP address of the arm's control box (FCI), e.g. ``"172.16.0.2"``."""
+    base_pose: FloatArray = field(default_factory=lambda: np.eye(4))
+    """``T_world_base``, shape (4, 4), from the calibration file."""
+    guiding: Guiding = "zero-torque"
+    """How kinesthetic teaching moves the arm: ``"zero-torque"`` runs a zero-torque controller
+    (the robot compensates gravity; the arm moves freely under the hand); ``"robot"`` uses the
+    robot's own guiding mode (all six axes and the elbow unlocked; the operator holds the
+    guiding buttons at the flange). Only choose ``"robot"`` for servers that implement the
+    guiding-mode command — real FR3 control boxes do; the franky-sim test server does not."""
+    gripper: bool = True
+    """Whether a Franka Hand is mounted and should be connected."""
+
+    def __post_init__(self) -> None:
+        if not self.name or not self.host:
+            raise BackendError("every arm needs a name and a host in the robot configuration")
+        pose = np.asarray(self.base_pose, dtype=np.float64)
+        if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
+            raise BackendError(f"base_pose of arm {self.name!r} must be a finite (4, 4) transform")
+        rot = pose[:3, :3]
+        if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6) or np.linalg.det(rot) < 0:
+            raise BackendError(
+                f"base_pose of arm {self.name!r} has no proper rotation; calibrate the arms again"
+            )
+        if self.guiding not in ("zero-torque", "robot"):
+            raise BackendError(
+                f"guiding of arm {self.name!r} must be 'zero-torque' or 'robot', got "
+                f"{self.guiding!r}"
+            )
+        object.__setattr__(self, "base_pose", pose)
+
+
+@dataclass(frozen=True)
+class FrankaConfig:
+    """The pair of arms and the settings shared by both."""
+
+    arms: tuple[FrankaArmConfig, ...]
+    """Exactly two arms; arm 0 is the paper's "robot arm 1" (single-arm baseline)."""
+    realtime: bool = True
+    """Require a realtime kernel (libfranka's default on the real arms). Set False only for
+    simulated servers or a quick look at the state: without it the 1 kHz loop may miss cycles."""
+    max_speed: float = HARD_MAX_SPEED
+    """Cartesian speed limit given to franky's trajectory generator, m/s (at most 0.25)."""
+    max_acceleration: float = 2.0
+    """Cartesian acceleration limit of the trajectory generator, m/s^2."""
+    max_jerk: float = 100.0
+    """Cartesian jerk limit of the trajectory generator, m/s^3."""
+    waypoint_period_ms: int = 50
+    """Spacing of the waypoints handed to franky's trajectory generator, ms of path time."""
+    stall_timeout: float = 0.1
+    """An arm that delivers no new state for this long is treated as disconnected, s."""
+    grasp_width: float = 0.0
+    """Width the gripper closes to when grasping the garment, m."""
+    grasp_force: float = 40.0
+    """Grasping force, N."""
+    grasp_epsilon: float = 0.03
+    """Accepted width error when grasping (cloth is thin and soft), m."""
+    gripper_speed: float = 0.05
+    """Finger speed, m/s."""
+    torque_threshold: float = 20.0
+    """Collision torque threshold (reflex), N m."""
+    force_threshold: float = 30.0
+    """Collision force threshold (reflex), N."""
+
+    def __post_init__(self) -> None:
+        if len(self.arms) != N_ARMS:
+            raise BackendError(f"the robot configuration needs {N_ARMS} arms, got {len(self.arms)}")
+        hosts = [arm.host for arm in self.arms]
+        if len(set(hosts)) != len(hosts):
+            raise BackendError(f"each arm needs its own host; got {hosts}")
+        if not (0 < self.max_speed <= HARD_MAX_SPEED):
+            raise BackendError(
+                f"max_speed must be in (0, {HARD_MAX_SPEED}] m/s, got {self.max_speed}"
+            )
+        for name in (
+            "max_acceleration",
+            "max_jerk",
+            "stall_timeout",
+            "grasp_force",
+            "grasp_epsilon",
+            "gripper_speed",
+            "torque_threshold",
+            "force_threshold",
+        ):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise BackendError(f"{name} must be a positive number, got {value}")
+        if not (1 <= self.waypoint_period_ms <= 1000):
+            raise BackendError(
+                f"waypoint_period_ms must be in 1..1000, got {self.waypoint_period_ms}"
+            )
+        if not (0 <= self.grasp_width <= 0.08):
+            raise BackendError(
+                f"grasp_width must be within the hand's 0..0.08 m, got {self.grasp_width}"
+            )

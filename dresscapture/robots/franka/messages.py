@@ -1,0 +1,80 @@
+"""Robot errors as messages an operator can act on, carrying the robot's own text.
+
+franky raises libfranka's exception types (``NetworkException``, ``IncompatibleVersionException``,
+``ControlException`` …); :func:`explain` turns one into a :class:`BackendError` that names the arm
+and its host, quotes the robot, and says what to do next.
+"""
+
+from __future__ import annotations
+
+from importlib import metadata
+
+from dresscapture.errors import BackendError
+
+RECOVER_HINT = (
+    "clear the area around the arm, then run `dresscapture robot recover` (automatic error "
+    "recovery) or press Recover in the app"
+)
+
+
+def franky_version() -> str:
+    """Installed franky-control version, e.g. ``"2.0.0"``."""
+    try:
+        return metadata.version("franky-control")
+    except metadata.PackageNotFoundError:  # pragma: no cover - it is a runtime dependency
+        return "unknown"
+
+
+def _kind(error: BaseException) -> str:
+    return type(error).__name__
+
+
+def explain_connect(error: BaseException, name: str, host: str) -> BackendError:
+    """A failed connection to arm ``name`` at ``host``."""
+    text = str(error).strip() or _kind(error)
+    kind = _kind(error)
+    if kind == "IncompatibleVersionException":
+        return BackendError(
+            f"arm {name!r} at {host}: the robot's server and this franky-control "
+            f"{franky_version()} (libfranka) speak different protocol versions — the robot "
+            f"said: {text}. Install the franky-control release whose libfranka matches the "
+            "robot's system version (see Franka's FCI compatibility table), or update the robot"
+        )
+    if kind == "RealtimeException":
+        return BackendError(
+            f"arm {name!r} at {host}: {text}. Run on a PREEMPT_RT kernel (see Franka's FCI "
+            'installation guide), or set "realtime": false in the robot file for a simulated '
+            "server"
+        )
+    if kind == "NetworkException" or isinstance(error, OSError):
+        return BackendError(
+            f"cannot reach arm {name!r} at {host}: {text}. Check the host in the robot file, "
+            "the network cable to the control box, that the robot is powered and unlocked, and "
+            "that FCI is activated in Desk"
+        )
+    return BackendError(f"arm {name!r} at {host}: connection failed ({kind}): {text}")
+
+
+def explain_motion(error: BaseException, name: str, host: str) -> BackendError:
+    """An error the robot reported during a motion (a reflex, a rejected command)."""
+    text = str(error).strip() or _kind(error)
+    if _kind(error) == "NetworkException":
+        return explain_lost(name, host, text)
+    return BackendError(f"arm {name!r} at {host} stopped: the robot said: {text}. {RECOVER_HINT}")
+
+
+def explain_lost(name: str, host: str, detail: str) -> BackendError:
+    """The connection to an arm was lost."""
+    return BackendError(
+        f"lost the connection to arm {name!r} at {host} ({detail}); both arms were stopped. "
+        "Check the network cable and that the control box is on and not in an emergency stop, "
+        "then run `dresscapture robot recover` to reconnect"
+    )
+
+
+def is_preemption(error: BaseException) -> bool:
+    """True for the exception libfranka raises when a motion was stopped by ``stop()``.
+
+    Not for "preempted due to activated safety functions" (an emergency or user stop).
+    """
+    return "Move command preempted!" in str(error)

@@ -1,0 +1,164 @@
+"""Simulated FR3 servers for the real-arm tests: franky-sim processes on loopback addresses.
+
+``franky-sim -s mujoco --hostname 127.0.0.N`` serves the libfranka protocol (robot on port 1337,
+hand on 1338) for one simulated FR3. Each server is a child process started with a timeout on
+its readiness and killed by its process id. The ports are fixed per address, so these servers
+cannot be shared between parallel pytest workers: the tests that use them live in one module.
+Run as a script (``python tests/franka_servers.py HOST...``) it is the server process itself.
+
+:class:`IncompatibleServer` answers libfranka's connect request with "incompatible library
+version", as a robot running an older or newer system version does.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+#: Loopback addresses of the two simulated arms.
+PAIR_HOSTS = ("127.0.0.2", "127.0.0.3")
+#: Where the simulated arms' bases stand in the shared scene (and so in the world frame).
+BASE_POSITIONS = ((0.0, -0.6, 0.0), (0.0, 0.6, 0.0))
+READY_LINE = "franky-sim ready"
+
+
+class SimProcess:
+    """One franky-sim process serving one simulated FR3 per host.
+
+    With several hosts the arms share one MuJoCo scene stepped by one loop, so their robot
+    clocks run in lockstep as two real robots' clocks do; with one host per process each arm
+    has its own simulation (and a process to kill on its own).
+    """
+
+    def __init__(self, hosts: tuple[str, ...], start_timeout: float = 60.0) -> None:
+        self.hosts = hosts
+        self.start_timeout = start_timeout
+        self.process: subprocess.Popen[bytes] | None = None
+        fd, name = tempfile.mkstemp(prefix="franky-sim-", suffix=".log")
+        os.close(fd)
+        self._log = Path(name)
+
+    @property
+    def alive(self) -> bool:
+        return self.process is not None and self.process.poll() is None
+
+    def start(self) -> None:
+        """Start the servers and wait until they listen; raise RuntimeError on timeout."""
+        with self._log.open("wb") as out:
+            self.process = subprocess.Popen(
+                [sys.executable, "-u", str(Path(__file__).resolve()), *self.hosts],
+                stdout=out,
+                stderr=subprocess.STDOUT,
+            )
+        deadline = time.monotonic() + self.start_timeout
+        while time.monotonic() < deadline:
+            if READY_LINE in self._log.read_text(errors="replace"):
+                return
+            if self.process.poll() is not None:
+                break
+            time.sleep(0.1)
+        output = self._log.read_text(errors="replace")
+        self.kill()
+        raise RuntimeError(f"franky-sim on {self.hosts} did not start:\n{output}")
+
+    def kill(self) -> None:
+        """Kill the process by its pid (SIGKILL) and reap it."""
+        if self.process is None:
+            return
+        if self.process.poll() is None:
+            os.kill(self.process.pid, signal.SIGKILL)
+        self.process.wait(timeout=10)
+        self.process = None
+
+    def ensure_running(self) -> None:
+        if not self.alive:
+            self.start()
+
+
+class IncompatibleServer:
+    """A protocol-level server that rejects every libfranka client's version.
+
+    It answers the Connect request (header ``<III`` command, id, size; payload ``<HH`` version,
+    UDP port) with status ``kIncompatibleLibraryVersion`` and ``server_version``.
+    """
+
+    def __init__(self, host: str = "127.0.0.9", server_version: int = 3) -> None:
+        self.host = host
+        self.server_version = server_version
+        self.requests: list[int] = []
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._sock.bind((host, 1337))
+        self._sock.listen(1)
+        self._sock.settimeout(0.2)
+        self._running = True
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        while self._running:
+            try:
+                client, _ = self._sock.accept()
+            except (TimeoutError, OSError):
+                continue
+            with client:
+                client.settimeout(2.0)
+                with contextlib.suppress(OSError, struct.error):
+                    command, command_id, size = struct.unpack("<III", _recv(client, 12))
+                    version, _udp_port = struct.unpack("<HH", _recv(client, size - 12)[:4])
+                    self.requests.append(version)
+                    reply = struct.pack("<HH4x", 1, self.server_version)  # incompatible
+                    client.sendall(
+                        struct.pack("<III", command, command_id, 12 + len(reply)) + reply
+                    )
+                    time.sleep(0.1)
+
+    def close(self) -> None:
+        self._running = False
+        self._thread.join(timeout=2.0)
+        self._sock.close()
+
+
+def _recv(sock: socket.socket, size: int) -> bytes:
+    data = b""
+    while len(data) < size:
+        chunk = sock.recv(size - len(data))
+        if not chunk:
+            raise OSError("client closed the connection")
+        data += chunk
+    return data
+
+
+def base_pose(index: int) -> np.ndarray:
+    """``T_world_base`` of simulated arm ``index`` (the scene places the bases side by side)."""
+    pose = np.eye(4)
+    pose[:3, 3] = BASE_POSITIONS[index]
+    return pose
+
+
+def _serve(hosts: list[str]) -> None:
+    """Run franky-sim's MuJoCo simulation with one FR3 per host until killed."""
+    from franky_sim import SimulationServer
+    from franky_sim.mujoco_simulator import MujocoSimulator
+
+    with MujocoSimulator(enable_visualization=False) as sim:
+        for i in range(len(hosts)):
+            sim.add_robot(position=BASE_POSITIONS[i % len(BASE_POSITIONS)])
+        with SimulationServer(sim, hostname_candidates=hosts) as server:
+            print(READY_LINE, [r.hostname for r in server.robot_servers], flush=True)
+            server.run_forever()
+
+
+if __name__ == "__main__":
+    _serve(sys.argv[1:])
