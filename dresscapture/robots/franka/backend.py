@@ -284,10 +284,11 @@ class FrankaBackend(Backend):
             base_inv = np.linalg.inv(arm.config.base_pose)
             world = path.positions[row]
             start = current.ee_position
-            if np.linalg.norm(world[0] - start) > 0.01:
+            gap = float(np.linalg.norm(world[0] - start))
+            if gap > 0.01:
                 raise BackendError(
-                    f"the path for arm {arm.name!r} starts {np.linalg.norm(world[0] - start):.3f} m "
-                    "from the arm; plan the approach with dresscapture.replay"
+                    f"the path for arm {arm.name!r} starts {gap:.3f} m from the arm; plan the "
+                    "approach with dresscapture.replay"
                 )
             poses = np.repeat((base_inv @ current.ee_pose)[None], world.shape[0], axis=0)
             poses[:, :3, 3] = world @ base_inv[:3, :3].T + base_inv[:3, 3]
