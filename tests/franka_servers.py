@@ -31,6 +31,8 @@ PAIR_HOSTS = ("127.0.0.2", "127.0.0.3")
 #: Where the simulated arms' bases stand in the shared scene (and so in the world frame).
 BASE_POSITIONS = ((0.0, -0.6, 0.0), (0.0, 0.6, 0.0))
 READY_LINE = "franky-sim ready"
+#: Realtime priority of the simulated robots (below franky's control loop, above the readers).
+SERVER_PRIORITY = 20
 
 
 class SimProcess:
@@ -61,6 +63,10 @@ class SimProcess:
                 stdout=out,
                 stderr=subprocess.STDOUT,
             )
+        # A real control box is dedicated hardware; a simulated one sharing two cores with the
+        # test gets realtime priority where permitted, so the test's load does not stall it.
+        with contextlib.suppress(OSError, AttributeError):
+            os.sched_setscheduler(self.process.pid, os.SCHED_FIFO, os.sched_param(SERVER_PRIORITY))
         deadline = time.monotonic() + self.start_timeout
         while time.monotonic() < deadline:
             if READY_LINE in self._log.read_text(errors="replace"):

@@ -85,7 +85,7 @@ class SafetyLimits:
 
     speed_cap: float = DEFAULT_SPEED_CAP
     """Cartesian speed cap of every end effector, m/s; at most :data:`HARD_MAX_SPEED`."""
-    planning_fraction: float = 0.8
+    planning_fraction: float = 0.7
     """The plan's peak speed as a fraction of the cap; the rest is headroom for tracking error,
     so that the *measured* speed stays below the cap."""
     acceleration: float = 0.25

@@ -16,6 +16,7 @@ Example::
 
 from __future__ import annotations
 
+import collections
 import enum
 import logging
 import threading
@@ -34,9 +35,10 @@ FloatArray = NDArray[np.float64]
 
 _log = logging.getLogger(__name__)
 
-#: Window over which the measured end-effector speed is taken, seconds (robot clock): 20
-#: control cycles, long enough that one late or early sample does not read as a speed spike.
-SPEED_WINDOW = 0.02
+#: Window over which the measured end-effector speed is taken, seconds (robot clock): 50
+#: control cycles (a 20 Hz speed), so that one sample paired a cycle early or late between two
+#: arms' clocks does not read as a speed spike.
+SPEED_WINDOW = 0.05
 
 
 class EndReason(enum.Enum):
@@ -72,7 +74,7 @@ class ReplayResult:
         Measured end-effector positions of the moving arms, world frame, m.
     arms : tuple of int
     peak_speed : ndarray, shape (A,)
-        Highest measured end-effector speed of each moving arm (over a 20 ms window), m/s.
+        Highest measured end-effector speed of each moving arm (over a 50 ms window), m/s.
     max_deviation : ndarray, shape (A,)
         Largest distance from the planned position at the same time, m.
     stop_latency : float or None
@@ -108,6 +110,28 @@ class _Watch:
         n = len(self.arms)
         self.peak_speed = np.zeros(n)
         self.max_deviation = np.zeros(n)
+        # Per arm, the samples that carry a new measurement: (time, position) pairs.
+        self._tracks: list[collections.deque[tuple[float, FloatArray]]] = [
+            collections.deque() for _ in range(n)
+        ]
+
+    def _speed(self, row: int, t: float, position: FloatArray) -> float | None:
+        """Speed of one arm over :data:`SPEED_WINDOW`, or ``None`` until a window has passed.
+
+        A sample whose position repeats the previous one exactly is a state the backend paired
+        again while that arm's next one was missing (a gap), not a measurement: it is skipped,
+        so the speed is taken between the arm's real samples at their own times.
+        """
+        track = self._tracks[row]
+        if track and np.array_equal(track[-1][1], position):
+            return None
+        track.append((t, position))
+        while len(track) > 2 and t - track[1][0] >= SPEED_WINDOW:
+            track.popleft()
+        start_t, start_p = track[0]
+        if t - start_t < SPEED_WINDOW:
+            return None
+        return float(np.linalg.norm(position - start_p) / (t - start_t))
 
     def nominal(self, t: float) -> tuple[FloatArray, FloatArray]:
         """Planned positions (A, 3) and band covariances (A, 3, 3) at plan time ``t``."""
@@ -129,19 +153,17 @@ class _Watch:
         self.seq.append(state.seq)
         self.positions.append(measured)
         limits = self.plan.limits
-        # Speed over a window of the robot clock: from the newest sample at least a window old.
-        ref = len(self.times) - 1
-        while ref > 0 and self.times[ref] > t - SPEED_WINDOW:
-            ref -= 1
-        if t - self.times[ref] >= SPEED_WINDOW:
-            speed = np.linalg.norm(measured - self.positions[ref], axis=-1) / (t - self.times[ref])
-            self.peak_speed = np.maximum(self.peak_speed, speed)
-            fast = int(np.argmax(speed))
-            if speed[fast] > limits.speed_cap:
+        # Speed over a window of the robot clock, from each arm's own measurements.
+        for row, arm in enumerate(self.arms):
+            speed = self._speed(row, t, measured[row])
+            if speed is None:
+                continue
+            self.peak_speed[row] = max(self.peak_speed[row], speed)
+            if speed > limits.speed_cap:
                 return EndReason.SPEED, (
-                    f"arm {self.arms[fast]} moved at {speed[fast]:.3f} m/s, above the "
-                    f"{limits.speed_cap:.3f} m/s cap; check the arm is free to move and that no "
-                    "one pushed it, then replay at a lower speed"
+                    f"arm {arm} moved at {speed:.3f} m/s, above the {limits.speed_cap:.3f} m/s "
+                    "cap; check the arm is free to move and that no one pushed it, then replay "
+                    "at a lower speed"
                 )
         nominal, cov = self.nominal(t)
         deviation = measured - nominal
@@ -263,6 +285,8 @@ class Replay:
             except Exception:
                 _log.exception("stop while leaving the replay after an error failed")
             raise
+        with self._stop_lock:  # a stop from another thread may still be halting the arms
+            stop_latency = self._stop_latency
         n = len(plan.path.arms)
         positions = np.stack(watch.positions, axis=1) if watch.positions else np.zeros((n, 0, 3))
         return ReplayResult(
@@ -274,5 +298,5 @@ class Replay:
             arms=plan.path.arms,
             peak_speed=watch.peak_speed,
             max_deviation=watch.max_deviation,
-            stop_latency=self._stop_latency,
+            stop_latency=stop_latency,
         )

@@ -8,7 +8,8 @@
 franky itself is imported only when an arm connects.
 """
 
-from dresscapture.robots.franka.backend import FrankaBackend, StopReport
+from dresscapture.robots.franka.backend import FrankaBackend
 from dresscapture.robots.franka.config import FrankaArmConfig, FrankaConfig
+from dresscapture.robots.franka.stopper import StopReport
 
 __all__ = ["FrankaArmConfig", "FrankaBackend", "FrankaConfig", "StopReport"]

@@ -9,7 +9,6 @@ state the reader missed shows as a gap and never delays the robot.
 from __future__ import annotations
 
 import logging
-import os
 import threading
 import time
 from collections.abc import Callable
@@ -22,6 +21,12 @@ from dresscapture.errors import BackendError
 from dresscapture.robots.base import ArmState
 from dresscapture.robots.franka import messages
 from dresscapture.robots.franka.config import FrankaArmConfig, FrankaConfig
+from dresscapture.robots.franka.scheduling import (
+    CONTROL_PRIORITY,
+    raise_scheduling,
+    restore_scheduling,
+    scheduling,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -48,33 +53,6 @@ def import_franky() -> Any:
             f"or `pip install franky-control` ({error})"
         ) from error
     return franky
-
-
-def _scheduling() -> tuple[int, int] | None:
-    """The calling thread's scheduling policy and priority (None where unsupported)."""
-    if not hasattr(os, "sched_getscheduler"):
-        return None
-    return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
-
-
-def _raise_scheduling() -> None:
-    """Put the calling thread at realtime (FIFO) priority if permitted; otherwise leave it."""
-    if not hasattr(os, "sched_setscheduler"):
-        return
-    try:
-        top = os.sched_get_priority_max(os.SCHED_FIFO)
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(top))
-    except OSError:
-        _log.debug("no realtime priority for the control thread (not permitted)")
-
-
-def _restore_scheduling(saved: tuple[int, int] | None) -> None:
-    if saved is None or _scheduling() == saved:
-        return
-    try:
-        os.sched_setscheduler(0, saved[0], os.sched_param(saved[1]))
-    except OSError as error:  # pragma: no cover - lowering one's own priority is always allowed
-        _log.warning("could not restore the thread's scheduling policy: %s", error)
 
 
 class FrankaArm:
@@ -124,7 +102,7 @@ class FrankaArm:
         realtime = (
             franky.RealtimeConfig.Enforce if shared.realtime else franky.RealtimeConfig.Ignore
         )
-        policy = _scheduling()
+        policy = scheduling()
         try:
             robot = franky.Robot(
                 self.host,
@@ -137,7 +115,7 @@ class FrankaArm:
         finally:
             # libfranka raises the *calling* thread to realtime priority where it may; only its
             # own control thread should run there, not the caller (the CLI or the app).
-            _restore_scheduling(policy)
+            restore_scheduling(policy)
         self.robot = robot
         try:
             robot.translation_velocity_limit.set(shared.max_speed)
@@ -200,7 +178,9 @@ class FrankaArm:
         )
 
     def _read_states(self) -> None:
+        raise_scheduling(self.shared.reader_priority)
         next_poll = 0.0
+        stall = self.shared.stall_timeout
         while self._running.is_set():
             try:
                 state = self.robot.state
@@ -218,6 +198,11 @@ class FrankaArm:
                 self.latest = self._convert(state)
                 self._on_state(self.index, ms, self.latest)
             now = time.monotonic()
+            if not fresh and now - self.last_state_wall > stall:
+                # The reader kept asking but the robot clock stood still: the robot is gone.
+                silent = f"no new state for {(now - self.last_state_wall) * 1000:.0f} ms"
+                self._on_fault(self.index, messages.explain_lost(self.name, self.host, silent))
+                return
             if self.in_motion.is_set() and now >= next_poll:
                 next_poll = now + _POLL_MOTION_PERIOD
                 self._poll_motion()
@@ -249,16 +234,30 @@ class FrankaArm:
     def start(self, motion: Any) -> None:
         """Start ``motion`` asynchronously in franky's C++ control thread.
 
-        franky creates that thread from the calling one, so the caller is raised to realtime
-        priority around the call where the system permits it (as libfranka does for its control
-        loop) — the control thread inherits it — and lowered again at once.
+        franky creates that thread from the calling one, so the caller is raised to the highest
+        realtime priority around the call where the system permits it (libfranka puts its
+        control loop there too) — the control thread inherits it — and lowered again at once.
         """
         self.stop_requested.clear()
+        saved = scheduling()
+        raise_scheduling(CONTROL_PRIORITY)
         try:
             self.robot.move(motion, asynchronous=True)
         except Exception as error:
             raise messages.explain_motion(error, self.name, self.host) from error
+        finally:
+            restore_scheduling(saved)
         self.in_motion.set()
+
+    def hold_motion(self) -> Any:
+        """Hold the current end-effector pose under the robot's Cartesian impedance."""
+        if self.latest is None:
+            raise BackendError(f"arm {self.name!r} has delivered no state yet")
+        pose = np.linalg.inv(self.config.base_pose) @ self.latest.ee_pose
+        franky = self._franky
+        return franky.CartesianWaypointMotion(
+            [franky.CartesianWaypoint(franky.Affine(pose))], return_when_finished=False
+        )
 
     def zero_torque_motion(self, lower: FloatArray, upper: FloatArray) -> Any:
         """A gravity-compensated zero-torque controller with soft joint-limit repulsion."""

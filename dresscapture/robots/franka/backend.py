@@ -19,10 +19,8 @@ from __future__ import annotations
 
 import collections
 import logging
+import sys
 import threading
-import time
-from concurrent.futures import ThreadPoolExecutor, wait
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -41,33 +39,14 @@ from dresscapture.robots.base import (
 from dresscapture.robots.franka import messages
 from dresscapture.robots.franka.arm import FrankaArm
 from dresscapture.robots.franka.config import FrankaConfig
-from dresscapture.robots.franka.pairing import ClockPairing
+from dresscapture.robots.franka.pairing import StatePairing
+from dresscapture.robots.franka.scheduling import raise_scheduling
+from dresscapture.robots.franka.stopper import ParallelStop, StopReport
 
 _log = logging.getLogger(__name__)
 
 #: States kept for :meth:`FrankaBackend.drain` (60 s at 1 kHz); older ones are dropped.
 _BUFFER = 60_000
-
-
-@dataclass(frozen=True)
-class StopReport:
-    """Timing of the last :meth:`FrankaBackend.stop`, seconds on the monotonic wall clock."""
-
-    requested: float
-    sent: tuple[float, ...]
-    """When each arm's stop command was handed to franky."""
-    acknowledged: tuple[float, ...]
-    """When each arm's stop command returned."""
-
-    @property
-    def send_spread(self) -> float:
-        """Time from the request until the *last* arm's command was sent, s."""
-        return max(self.sent) - self.requested
-
-    @property
-    def latency(self) -> float:
-        """Time from the request until every arm acknowledged, s."""
-        return max(self.acknowledged) - self.requested
 
 
 class FrankaBackend(Backend):
@@ -85,14 +64,13 @@ class FrankaBackend(Backend):
         self._lock = threading.Lock()
         self._ready = threading.Condition(self._lock)
         self._buffer: collections.deque[RobotState] = collections.deque(maxlen=_BUFFER)
-        self._pairing = [ClockPairing() for _ in self._arms]  # [0] unused: arm 0 is the clock
+        self._pairing = StatePairing(len(self._arms))
         self._newest_state: RobotState | None = None
         self._fault: BackendError | None = None
         self._follow_arms: tuple[int, ...] = ()
-        self._pool: ThreadPoolExecutor | None = None
-        self._monitor: threading.Thread | None = None
-        self._closing = threading.Event()
+        self._stopper: ParallelStop | None = None
         self.last_stop: StopReport | None = None
+        self._saved_switch = sys.getswitchinterval()
 
     # -- protocol: identity -------------------------------------------------------------------
 
@@ -129,39 +107,43 @@ class FrankaBackend(Backend):
             return
         self._fault = None
         self._buffer.clear()
+        self._saved_switch = sys.getswitchinterval()
+        wanted = self.config.switch_interval
+        if wanted is not None and wanted < self._saved_switch:
+            sys.setswitchinterval(wanted)
         try:
             for arm in self._arms:
                 arm.connect()
         except BackendError:
             for arm in self._arms:
                 arm.close()
+            sys.setswitchinterval(self._saved_switch)
             raise
-        self._pool = ThreadPoolExecutor(
-            max_workers=len(self._arms), thread_name_prefix="franka-stop"
+        self._stopper = ParallelStop(
+            [arm.stop for arm in self._arms],
+            [arm.name for arm in self._arms],
+            priority=self.config.reader_priority + 1,
+            raise_priority=raise_scheduling,
         )
-        self._pairing = [ClockPairing() for _ in self._arms]
+        self._pairing = StatePairing(len(self._arms))
         self._connected = True
         self._mode = Mode.IDLE
-        self._closing.clear()
-        self._monitor = threading.Thread(target=self._watch, name="franka-watchdog", daemon=True)
-        self._monitor.start()
         _log.info("connected to %s", ", ".join(f"{a.name} ({a.host})" for a in self._arms))
 
     def close(self) -> None:
         if not self._connected:
             return
-        self._closing.set()
-        if self._monitor is not None:
-            self._monitor.join(timeout=2.0)
         for arm in self._arms:
             if arm.in_motion.is_set():
                 try:
                     arm.stop()
-                except BackendError:
-                    _log.exception("stopping arm %r while closing failed", arm.name)
+                except BackendError as error:
+                    _log.warning("stopping arm %r while closing failed: %s", arm.name, error)
             arm.close()
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
+        if self._stopper is not None:
+            self._stopper.close()
+            self._stopper = None
+        sys.setswitchinterval(self._saved_switch)
         self._connected = False
         self._mode = Mode.IDLE
 
@@ -169,17 +151,14 @@ class FrankaBackend(Backend):
 
     def _on_state(self, index: int, ms: int, state: ArmState) -> None:
         with self._ready:
-            if index != 0:
-                self._pairing[index].add(ms, state)
+            pairs = self._pairing.add(index, ms, state)
+            if not pairs:
                 return
-            others = [p.pick(ms) for p in self._pairing[1:]]
-            if any(s is None for s in others):
-                return
-            seq = ms - self._arms[0].t0_ms
-            arms = (state, *(s for s in others if s is not None))
-            robot_state = RobotState(seq=seq, time=seq / 1000.0, arms=arms)
+            t0 = self._arms[0].t0_ms
+            for ref_ms, arms in pairs:
+                robot_state = RobotState(seq=ref_ms - t0, time=(ref_ms - t0) / 1000.0, arms=arms)
+                self._buffer.append(robot_state)
             self._newest_state = robot_state
-            self._buffer.append(robot_state)
             self._ready.notify_all()
 
     def _on_fault(self, index: int, error: BackendError) -> None:
@@ -199,21 +178,6 @@ class FrankaBackend(Backend):
                 except BackendError:
                     _log.exception("stopping arm %r after a fault on another arm failed", arm.name)
         self._mode = Mode.IDLE
-
-    def _watch(self) -> None:
-        """Treat an arm whose robot clock stopped advancing as disconnected."""
-        timeout = self.config.stall_timeout
-        while not self._closing.wait(0.01):
-            now = time.monotonic()
-            for arm in self._arms:
-                silent = now - arm.last_state_wall
-                if silent > timeout and self._fault is None:
-                    self._on_fault(
-                        arm.index,
-                        messages.explain_lost(
-                            arm.name, arm.host, f"no state for {silent * 1000:.0f} ms"
-                        ),
-                    )
 
     def read_state(self) -> RobotState:
         self.require_connected()
@@ -254,11 +218,12 @@ class FrankaBackend(Backend):
         if mode is Mode.FOLLOW:
             raise BackendError("FOLLOW is entered by follow(path), not by set_mode()")
         self._halt_all()
-        if mode is Mode.GUIDING:
-            for arm in self._arms:
-                if arm.config.guiding == "zero-torque":
-                    arm.start(arm.zero_torque_motion(self._kin.lower, self._kin.upper))
-                # "robot": no FCI motion; the operator guides with the buttons at the flange.
+        for arm in self._arms:
+            if mode is Mode.GUIDING and arm.config.guiding == "zero-torque":
+                arm.start(arm.zero_torque_motion(self._kin.lower, self._kin.upper))
+            # "robot" guiding: no FCI motion; the operator guides with the flange buttons.
+            elif mode is Mode.HOLD:
+                arm.start(arm.hold_motion())
         self._mode = mode
 
     def follow(self, path: TimedPath) -> None:
@@ -274,7 +239,8 @@ class FrankaBackend(Backend):
             )
         factor = float(np.clip(peak * 1.05 / self.config.max_speed, 1e-3, 1.0))
         limit = 0.98 * factor * self.config.max_speed
-        self._halt_all()
+        if self._mode is not Mode.HOLD:  # a hold is a Cartesian motion: follow takes over from it
+            self._halt_all()
         motions = []
         for row, index in enumerate(path.arms):
             arm = self._arms[index]
@@ -314,30 +280,12 @@ class FrankaBackend(Backend):
         return True
 
     def stop(self) -> None:
-        """Halt both arms now: both stop commands go out in parallel threads."""
-        if not self._connected:
+        """Halt both arms now: every arm's stop command goes out from its own waiting thread."""
+        if not self._connected or self._stopper is None:
             return
-        requested = time.monotonic()
-        sent = [requested] * len(self._arms)
-        acked = [requested] * len(self._arms)
-        errors: list[BackendError] = []
-
-        def halt(arm: FrankaArm) -> None:
-            sent[arm.index] = time.monotonic()
-            try:
-                arm.stop()
-            except BackendError as error:
-                errors.append(error)
-            acked[arm.index] = time.monotonic()
-
-        assert self._pool is not None
-        done, _ = wait([self._pool.submit(halt, arm) for arm in self._arms], timeout=3.0)
-        self.last_stop = StopReport(requested, tuple(sent), tuple(acked))
+        report, errors = self._stopper.stop_all()
+        self.last_stop = report
         self._mode = Mode.HOLD if not errors and self._fault is None else Mode.IDLE
-        if len(done) != len(self._arms):
-            raise BackendError(
-                "an arm did not acknowledge the stop within 3 s; use the emergency stop"
-            )
         if errors and self._fault is None:
             raise errors[0]
 

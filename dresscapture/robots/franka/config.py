@@ -82,6 +82,15 @@ class FrankaConfig:
     """Spacing of the waypoints handed to franky's trajectory generator, ms of path time."""
     stall_timeout: float = 0.1
     """An arm that delivers no new state for this long is treated as disconnected, s."""
+    switch_interval: float | None = 0.0005
+    """Python's thread switch interval while connected, s (``sys.setswitchinterval``; restored
+    on close). The state readers need the interpreter lock within a control cycle; with the
+    default 5 ms any busy Python thread holds it for five cycles and states are lost.
+    ``None`` leaves the interpreter's setting alone."""
+    reader_priority: int = 10
+    """Realtime (FIFO) priority of the state-reader threads where the system permits it, so
+    that a busy machine cannot starve them; below libfranka's control loop (99). 0 keeps the
+    normal scheduler."""
     grasp_width: float = 0.0
     """Width the gripper closes to when grasping the garment, m."""
     grasp_force: float = 40.0
@@ -118,6 +127,12 @@ class FrankaConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise BackendError(f"{name} must be a positive number, got {value}")
+        if self.switch_interval is not None and not (0 < self.switch_interval <= 0.005):
+            raise BackendError(
+                f"switch_interval must be in (0, 0.005] s or null, got {self.switch_interval}"
+            )
+        if not (0 <= self.reader_priority <= 98):
+            raise BackendError(f"reader_priority must be in 0..98, got {self.reader_priority}")
         if not (1 <= self.waypoint_period_ms <= 1000):
             raise BackendError(
                 f"waypoint_period_ms must be in 1..1000, got {self.waypoint_period_ms}"

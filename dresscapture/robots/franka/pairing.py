@@ -1,11 +1,14 @@
-"""Pair the states of two arms that run on two independent robot clocks.
+"""Merge the states of two arms that run on two independent robot clocks.
 
 Each FR3 stamps its states with its own millisecond clock, and the reader threads receive them
-with a few milliseconds of jitter. :class:`ClockPairing` keeps a short history of the other arm's
-states and, for each state of the reference arm (arm 0), picks the one whose own clock matches:
-``ms_other ≈ ms_ref + offset``, with the offset between the clocks tracked by a slow low-pass
-filter. Arrival jitter therefore does not show in the paired states, while a slow drift between
-the clocks (simulated arms on a loaded machine) is followed.
+with a few milliseconds of jitter. :class:`StatePairing` pairs every state of the reference arm
+(arm 0) with the other arm's state of the same instant by the other arm's own clock,
+``ms_other = ms_ref + offset``. The offset between the clocks is estimated from arrival times
+with a slow low-pass filter and applied as a whole number of cycles that changes only when the
+estimate has moved by more than one cycle, so reader jitter never shows in the pairs while a slow
+drift between the clocks (simulated arms on a loaded machine) is followed. A reference state
+waits until the other arm's matching state has arrived, at most ``max_wait`` cycles; after that
+it is paired with the newest state there is.
 """
 
 from __future__ import annotations
@@ -21,37 +24,73 @@ HISTORY = 256
 RATE = 0.01
 
 
-class ClockPairing:
-    """Picks the other arm's state of the same instant as each reference state."""
+class _Other:
+    """History and clock offset of one non-reference arm."""
 
-    def __init__(self, history: int = HISTORY, rate: float = RATE) -> None:
-        self._ms: collections.deque[int] = collections.deque(maxlen=history)
-        self._states: collections.deque[ArmState] = collections.deque(maxlen=history)
-        self._rate = rate
-        self._offset: float | None = None
+    def __init__(self, history: int) -> None:
+        self.ms: collections.deque[int] = collections.deque(maxlen=history)
+        self.states: collections.deque[ArmState] = collections.deque(maxlen=history)
+        self.estimate: float | None = None
+        self.offset = 0
 
-    def add(self, ms: int, state: ArmState) -> None:
-        """A new state of the other arm, stamped ``ms`` by its own clock."""
-        if self._ms and ms <= self._ms[-1]:
+    def observe(self, ref_ms: int) -> None:
+        if not self.ms:
             return
-        self._ms.append(ms)
-        self._states.append(state)
+        observed = float(self.ms[-1] - ref_ms)
+        if self.estimate is None:
+            self.estimate = observed
+            self.offset = round(observed)
+            return
+        self.estimate += RATE * (observed - self.estimate)
+        if abs(self.estimate - self.offset) > 1.0:
+            self.offset = round(self.estimate)
 
-    def pick(self, ref_ms: int) -> ArmState | None:
-        """The other arm's state matching the reference arm's clock reading ``ref_ms``."""
-        if not self._ms:
-            return None
-        observed = float(self._ms[-1] - ref_ms)
-        if self._offset is None:
-            self._offset = observed
+    def pick(self, target: int) -> ArmState:
+        k = bisect.bisect_right(list(self.ms), target)
+        return self.states[max(k - 1, 0)]
+
+
+class StatePairing:
+    """Turns per-arm states into paired tuples, oldest first (see the module docstring)."""
+
+    def __init__(self, n_arms: int, *, max_wait: int = 100, history: int = HISTORY) -> None:
+        self._others = [_Other(history) for _ in range(n_arms - 1)]
+        self._pending: collections.deque[tuple[int, ArmState]] = collections.deque()
+        self._max_wait = max_wait
+        self._newest_ref = 0
+
+    def add(self, index: int, ms: int, state: ArmState) -> list[tuple[int, tuple[ArmState, ...]]]:
+        """A new state of arm ``index`` at its clock reading ``ms``; returns the pairs now ready.
+
+        Each pair is ``(ms of arm 0, (state of arm 0, state of arm 1, ...))``.
+        """
+        if index == 0:
+            for other in self._others:
+                other.observe(ms)
+            self._pending.append((ms, state))
+            self._newest_ref = ms
         else:
-            self._offset += self._rate * (observed - self._offset)
-        target = ref_ms + self._offset
-        if target >= self._ms[-1]:
-            return self._states[-1]
-        ms = list(self._ms)
-        k = bisect.bisect_left(ms, target)
-        if k == 0:
-            return self._states[0]
-        before, after = ms[k - 1], ms[k]
-        return self._states[k] if after - target < target - before else self._states[k - 1]
+            other = self._others[index - 1]
+            if other.ms and ms <= other.ms[-1]:
+                return []
+            other.ms.append(ms)
+            other.states.append(state)
+        return self._flush()
+
+    def _flush(self) -> list[tuple[int, tuple[ArmState, ...]]]:
+        ready: list[tuple[int, tuple[ArmState, ...]]] = []
+        while self._pending:
+            ms, state = self._pending[0]
+            if any(not o.ms for o in self._others):
+                if self._newest_ref - ms <= self._max_wait:
+                    break
+                self._pending.popleft()  # nothing to pair with yet: drop it
+                continue
+            late = self._newest_ref - ms > self._max_wait
+            targets = [ms + o.offset for o in self._others]
+            if not late and any(o.ms[-1] < t for o, t in zip(self._others, targets, strict=True)):
+                break
+            self._pending.popleft()
+            paired = (state, *(o.pick(t) for o, t in zip(self._others, targets, strict=True)))
+            ready.append((ms, paired))
+        return ready

@@ -1,0 +1,235 @@
+"""The real-arm backend end to end: franky against simulated FR3 servers on loopback.
+
+Everything here goes through the real bindings (franky-control, its bundled libfranka) and the
+libfranka network protocol served by franky-sim. The servers use fixed ports per address, so
+these tests share one module and run in one process.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from dresscapture.errors import BackendError
+from dresscapture.kinematics import ArmKinematics
+from dresscapture.replay import EndReason, Replay, SafetyLimits, Workspace, plan_replay
+from dresscapture.robots.base import Gripper, Mode
+from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
+from tests.franka_servers import PAIR_HOSTS, IncompatibleServer, SimProcess, base_pose
+
+pytestmark = pytest.mark.timeout(120)
+
+KIN = ArmKinematics.fr3()
+
+
+def config(hosts=PAIR_HOSTS, **shared) -> FrankaConfig:
+    arms = tuple(
+        FrankaArmConfig(name=name, host=host, base_pose=base_pose(i))
+        for i, (name, host) in enumerate(zip(("left", "right"), hosts, strict=True))
+    )
+    return FrankaConfig(arms=arms, realtime=False, **shared)
+
+
+@pytest.fixture(scope="module")
+def sim_pair():
+    """Both simulated arms in one process (one scene, one clock), started once per module."""
+    server = SimProcess(PAIR_HOSTS)
+    try:
+        yield server
+    finally:
+        server.kill()
+
+
+@pytest.fixture
+def robot(sim_pair):
+    sim_pair.ensure_running()
+    with FrankaBackend(config()) as backend:
+        yield backend
+
+
+def dressing_like_path(state, n=200, length=0.28):
+    """Both arms sweep an arc along world +x and back down, like a sleeve pulled up an arm.
+
+    Returns positions (2, n, 3) and covariances (2, n, 3, 3) growing towards the middle, the
+    shapes ``BimanualPolicy.generate`` returns.
+    """
+    s = np.linspace(0.0, 1.0, n)
+    positions, covariances = [], []
+    for arm in (0, 1):
+        start = state.arms[arm].ee_position + np.array([0.01, 0.0, 0.0])
+        lateral = 0.04 * np.sin(np.pi * s) * (1 if arm == 0 else -1)
+        pts = start + np.stack([-length * s, lateral, 0.05 * np.sin(np.pi * s)], axis=-1)
+        positions.append(pts)
+        sigma = 0.004 + 0.01 * np.sin(np.pi * s)
+        covariances.append(sigma[:, None, None] ** 2 * np.eye(3))
+    return np.stack(positions), np.stack(covariances)
+
+
+def test_connect_reads_both_arms_in_world_at_the_control_rate(robot):
+    info = robot.info
+    assert info.kind == "real" and info.control_rate_hz == 1000.0
+    assert [a.name for a in info.arms] == ["left", "right"]
+    assert "franky-control" in info.library and info.extra["arm1.host"] == PAIR_HOSTS[1]
+    state = robot.read_state()
+    for arm in (0, 1):
+        s = state.arms[arm]
+        # The robot's O_T_EE composed with the base pose agrees with our FR3 model.
+        np.testing.assert_allclose(s.ee_pose, base_pose(arm) @ KIN.fk(s.q), atol=2e-3)
+        assert 0.0 < s.gripper_width <= 0.08
+    robot.drain(timeout=0.0)
+    time.sleep(1.0)
+    states = robot.drain(timeout=0.0)
+    seq = np.array([s.seq for s in states])
+    assert np.all(np.diff(seq) >= 1)
+    assert np.diff(seq).max() <= 10
+    assert len(seq) >= 0.8 * (seq[-1] - seq[0] + 1)
+    np.testing.assert_allclose(np.diff([s.time for s in states]), np.diff(seq) / 1000.0)
+
+
+def test_zero_torque_guiding_streams_10_s_without_gaps(robot):
+    robot.set_mode(Mode.GUIDING)
+    assert robot.mode is Mode.GUIDING
+    robot.drain(timeout=0.0)
+    first = robot.read_state()
+    # Keep what the check needs, not 10 000 state objects (as a recorder writes and drops them).
+    seqs: list[int] = []
+    last = first
+    while not seqs or seqs[-1] - seqs[0] < 10_000:
+        states = robot.drain(timeout=0.1)
+        seqs += [s.seq for s in states]
+        last = states[-1] if states else last
+    seq = np.array(seqs)
+    gaps = np.diff(seq)
+    assert gaps.min() >= 1 and gaps.max() <= 10, f"largest gap {gaps.max()} cycles"
+    assert len(seq) >= 0.95 * (seq[-1] - seq[0] + 1)
+    # Gravity compensated: with no hand on it the arm does not sag.
+    drift = [np.linalg.norm(last.arms[a].ee_position - first.arms[a].ee_position) for a in (0, 1)]
+    assert max(drift) < 0.01
+    robot.set_mode(Mode.HOLD)
+    assert robot.mode is Mode.HOLD
+
+
+def test_gripper_grasps_and_opens(robot):
+    assert robot.gripper(0, Gripper.GRASP) is True
+    assert robot.gripper(1, Gripper.OPEN) is True
+    time.sleep(0.2)
+    state = robot.read_state()
+    assert state.arms[0].gripper_width < 0.03
+    assert state.arms[1].gripper_width > 0.07
+    assert robot.gripper(0, Gripper.OPEN) is True
+
+
+def test_replay_runs_both_arms_under_the_speed_cap(robot):
+    state = robot.read_state()
+    positions, covariances = dressing_like_path(state)
+    box = Workspace.around(positions.reshape(-1, 3), padding=0.15)
+    limits = SafetyLimits(speed_cap=0.1, workspace=box)
+    plan = plan_replay(positions, state, robot.info.arms, limits, covariances=covariances)
+    result = Replay(robot, plan).run()
+    assert result.reason is EndReason.COMPLETED, result.message
+    assert result.peak_speed.shape == (2,)
+    assert np.all(result.peak_speed > 0.5 * limits.planning_speed)
+    assert np.all(result.peak_speed < limits.speed_cap), result.peak_speed
+    assert result.times[-1] == pytest.approx(plan.path.duration, rel=0.1)
+    end = robot.read_state()
+    for arm in (0, 1):
+        assert np.linalg.norm(end.arms[arm].ee_position - positions[arm, -1]) < 0.01
+    assert np.all(result.max_deviation < limits.guard_margin)
+
+
+def test_stop_during_replay_halts_both_arms_within_a_cycle(robot):
+    state = robot.read_state()
+    positions, covariances = dressing_like_path(state)
+    plan = plan_replay(positions, state, robot.info.arms, SafetyLimits(), covariances=covariances)
+    replay = Replay(robot, plan)
+    results = []
+    runner = threading.Thread(target=lambda: results.append(replay.run()))
+    runner.start()
+    time.sleep(1.5)
+    replay.stop()
+    runner.join(timeout=10)
+    result = results[0]
+    assert result.reason is EndReason.STOPPED
+    assert robot.last_stop is not None
+    spreads = [robot.last_stop.send_spread]
+    assert result.stop_latency is not None and result.stop_latency < 0.1
+    assert robot.mode is Mode.HOLD
+    # Both arms were moving when stopped and are at rest right after.
+    assert result.peak_speed.min() > 0.02
+    time.sleep(0.2)
+    robot.drain(timeout=0.0)
+    time.sleep(0.3)
+    after = robot.drain(timeout=0.0)
+    for arm in (0, 1):
+        moved = np.linalg.norm(after[-1].arms[arm].ee_position - after[0].arms[arm].ee_position)
+        assert moved < 0.001
+    travelled = np.linalg.norm(result.positions[:, -1] - plan.path.positions[:, -1], axis=-1)
+    assert np.all(travelled > 0.05)  # stopped well before the end
+    # More stops of running controllers: both commands leave within one control cycle.
+    for _ in range(6):
+        robot.set_mode(Mode.GUIDING)
+        time.sleep(0.05)
+        robot.stop()
+        spreads.append(robot.last_stop.send_spread)
+    assert np.median(spreads) < 0.001, spreads
+    assert max(spreads) < 0.005, spreads
+
+
+def test_killed_server_mid_replay_stops_the_other_arm_with_a_clear_error(sim_pair):
+    sim_pair.kill()  # two single-arm processes instead, to kill one arm on its own
+    hosts = ("127.0.0.4", "127.0.0.5")
+    servers = [SimProcess((host,)) for host in hosts]
+    try:
+        for server in servers:
+            server.start()
+        with FrankaBackend(config(hosts)) as robot:
+            state = robot.read_state()
+            positions, covariances = dressing_like_path(state)
+            # Two separate simulations drift apart in time; this test is about the kill, so the
+            # cap sits well above the planned 0.1 m/s.
+            limits = SafetyLimits(speed_cap=0.25, planning_fraction=0.4)
+            plan = plan_replay(positions, state, robot.info.arms, limits, covariances=covariances)
+            replay = Replay(robot, plan)
+            timer = threading.Timer(1.5, servers[1].kill)
+            timer.start()
+            started = time.monotonic()
+            result = replay.run()
+            timer.join()
+            assert result.reason is EndReason.ERROR
+            assert "lost the connection to arm 'right'" in result.message
+            assert "robot recover" in result.message
+            assert time.monotonic() - started < 4.0
+            with pytest.raises(BackendError, match="lost the connection"):
+                robot.drain(timeout=0.0)
+            # The surviving arm was halted: once settled on its stop pose it no longer moves.
+            left = robot._arms[0]
+            assert not left.in_motion.is_set()
+            time.sleep(0.5)
+            q = np.array(left.robot.state.q)
+            time.sleep(0.3)
+            assert np.abs(np.array(left.robot.state.q) - q).max() < 1e-3
+            # Recovery reconnects once the server is back.
+            servers[1].start()
+            robot.recover()
+            assert robot.read_state().arms[1].q.shape == (7,)
+    finally:
+        for server in servers:
+            server.kill()
+
+
+def test_version_mismatch_and_unreachable_host_are_clear_errors():
+    server = IncompatibleServer("127.0.0.9", server_version=3)
+    try:
+        with pytest.raises(BackendError) as caught:
+            FrankaBackend(config(("127.0.0.9", "127.0.0.10"))).connect()
+        text = str(caught.value)
+        assert "arm 'left' at 127.0.0.9" in text and "protocol versions" in text
+        assert "Incompatible library version" in text  # the robot's own words
+        assert server.requests, "the client never sent its version"
+    finally:
+        server.close()
+    with pytest.raises(BackendError, match=r"cannot reach arm .left. at 127\.0\.0\.11"):
+        FrankaBackend(config(("127.0.0.11", "127.0.0.12"))).connect()
