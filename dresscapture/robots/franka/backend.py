@@ -18,6 +18,7 @@ Example::
 from __future__ import annotations
 
 import collections
+import gc
 import logging
 import sys
 import threading
@@ -111,6 +112,8 @@ class FrankaBackend(Backend):
         wanted = self.config.switch_interval
         if wanted is not None and wanted < self._saved_switch:
             sys.setswitchinterval(wanted)
+        if self.config.freeze_gc:
+            gc.freeze()
         try:
             for arm in self._arms:
                 arm.connect()
@@ -118,6 +121,8 @@ class FrankaBackend(Backend):
             for arm in self._arms:
                 arm.close()
             sys.setswitchinterval(self._saved_switch)
+            if self.config.freeze_gc:
+                gc.unfreeze()
             raise
         self._stopper = ParallelStop(
             [arm.stop for arm in self._arms],
@@ -144,6 +149,8 @@ class FrankaBackend(Backend):
             self._stopper.close()
             self._stopper = None
         sys.setswitchinterval(self._saved_switch)
+        if self.config.freeze_gc:
+            gc.unfreeze()
         self._connected = False
         self._mode = Mode.IDLE
 

@@ -87,6 +87,11 @@ class FrankaConfig:
     on close). The state readers need the interpreter lock within a control cycle; with the
     default 5 ms any busy Python thread holds it for five cycles and states are lost.
     ``None`` leaves the interpreter's setting alone."""
+    freeze_gc: bool = True
+    """Move every object alive at connect into the collector's permanent generation
+    (``gc.freeze()``; undone on close), so that a full collection — which holds the interpreter
+    lock while it walks every object — does not stall the state readers for tens of cycles in
+    a process with large models loaded."""
     reader_priority: int = 10
     """Realtime (FIFO) priority of the state-reader threads where the system permits it, so
     that a busy machine cannot starve them; below libfranka's control loop (99). 0 keeps the
