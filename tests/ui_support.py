@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import math
-
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from ui.scene_view import OrbitCamera
+from dresscapture.sim.render import OrbitCamera
 
 #: A small scene of our own for the 3-D view's tests: a floor, a box and a capsule "arm".
 SMALL_SCENE = """
@@ -37,8 +35,8 @@ class SmallSceneRenderer:
     def render(self, camera: OrbitCamera) -> NDArray[np.uint8]:
         self.cameras.append(camera)
         cam = mujoco.MjvCamera()
-        cam.azimuth = math.degrees(camera.azimuth)
-        cam.elevation = math.degrees(camera.elevation)
+        cam.azimuth = camera.azimuth
+        cam.elevation = camera.elevation
         cam.distance = camera.distance
         cam.lookat[:] = camera.lookat
         self.renderer.update_scene(self.data, camera=cam)

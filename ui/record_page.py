@@ -43,6 +43,7 @@ class RecordPage(QtWidgets.QWidget):
         self.keypoints: KeypointSet | None = None
         self.teleop: Teleop | None = None
         self._rerecord = False
+        self._capturing = False
         self._trial_seed = 0
 
         self.scene = SceneView()
@@ -177,7 +178,11 @@ class RecordPage(QtWidgets.QWidget):
             self.failed.emit(describe_error(error))
 
     def _capture_keypoint(self, name: str, arm: int) -> np.ndarray:
-        return self.link.capture_keypoint(name, arm)
+        self._capturing = True  # the wizard draws the set it is completing itself
+        try:
+            return self.link.capture_keypoint(name, arm)
+        finally:
+            self._capturing = False
 
     # -- link signals -------------------------------------------------------------------------
 
@@ -196,7 +201,7 @@ class RecordPage(QtWidgets.QWidget):
         self.keypoints = keypoints
         if keypoints is None:
             return
-        if self.wizard.frame is None or self.wizard.step < 3:
+        if not self._capturing:
             self.wizard.set_keypoints(
                 keypoints.wrist.position, keypoints.elbow.position, keypoints.shoulder.position
             )
@@ -220,7 +225,7 @@ class RecordPage(QtWidgets.QWidget):
         if self.teleop is None:
             return
         camera = self.scene.camera
-        az, el = camera.azimuth, camera.elevation
+        az, el = np.deg2rad(camera.azimuth), np.deg2rad(camera.elevation)
         right_dir = np.array([np.sin(az), -np.cos(az), 0.0])
         up_dir = np.array([-np.sin(el) * np.cos(az), -np.sin(el) * np.sin(az), np.cos(el)])
         scale = 0.0015 * camera.distance  # metres per pixel, roughly the view's scale

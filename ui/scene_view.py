@@ -4,58 +4,25 @@ A :class:`RenderWorker` thread creates the renderer (an OSMesa/EGL context belon
 that made it), renders at most ``max_fps`` frames a second into a ``QImage`` and hands each frame
 to the GUI thread through a queued signal. :class:`SceneView` paints the newest frame scaled to
 its size, shows the achieved frame rate, and turns mouse drags and the wheel into an
-:class:`OrbitCamera` the worker reads before each frame. Rendering pauses while the view is hidden.
+:class:`~dresscapture.sim.render.OrbitCamera` (the twin renderer's camera, degrees) the worker
+reads before each frame. Rendering pauses while the view is hidden.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from dresscapture.sim.render import OrbitCamera
+
 _log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class OrbitCamera:
-    """A camera orbiting a look-at point.
-
-    Attributes
-    ----------
-    azimuth, elevation : float
-        Radians; elevation is clipped to ``(-pi/2, pi/2)``.
-    distance : float
-        From the look-at point, metres (positive).
-    lookat : tuple of float
-        World point the camera looks at, metres.
-    """
-
-    azimuth: float = math.radians(150.0)
-    elevation: float = math.radians(-25.0)
-    distance: float = 2.2
-    lookat: tuple[float, float, float] = (0.0, 0.0, 0.6)
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.distance) and self.distance > 0):
-            raise ValueError(f"camera distance must be positive, got {self.distance}")
-        limit = math.radians(89.0)
-        object.__setattr__(self, "elevation", min(max(self.elevation, -limit), limit))
-
-    def orbited(self, d_azimuth: float, d_elevation: float) -> OrbitCamera:
-        return replace(
-            self, azimuth=self.azimuth + d_azimuth, elevation=self.elevation + d_elevation
-        )
-
-    def zoomed(self, factor: float) -> OrbitCamera:
-        return replace(self, distance=min(max(self.distance * factor, 0.2), 20.0))
 
 
 class FrameRenderer(Protocol):
@@ -165,8 +132,8 @@ class SceneView(QtWidgets.QWidget):
     failed = QtCore.Signal(str)
     view_drag = QtCore.Signal(float, float)  # pixels right, pixels up (Shift + left drag)
 
-    #: Radians of orbit per pixel dragged.
-    ORBIT_PER_PIXEL = math.radians(0.4)
+    #: Degrees of orbit per pixel dragged.
+    ORBIT_PER_PIXEL = 0.4
 
     def __init__(
         self,
@@ -258,7 +225,7 @@ class SceneView(QtWidgets.QWidget):
         if event.modifiers() & QtCore.Qt.KeyboardModifier.ShiftModifier:
             self.view_drag.emit(delta.x(), -delta.y())
             return
-        self._worker.camera = self._worker.camera.orbited(
+        self._worker.camera = self._worker.camera.orbit(
             -delta.x() * self.ORBIT_PER_PIXEL, -delta.y() * self.ORBIT_PER_PIXEL
         )
 
@@ -268,7 +235,7 @@ class SceneView(QtWidgets.QWidget):
     def wheelEvent(self, event: QtGui.QWheelEvent) -> None:
         if self._worker is not None:
             steps = event.angleDelta().y() / 120.0
-            self._worker.camera = self._worker.camera.zoomed(0.9**steps)
+            self._worker.camera = self._worker.camera.orbit(zoom=1.1**steps)
 
     def showEvent(self, event: QtGui.QShowEvent) -> None:
         if self._worker is not None:
