@@ -28,8 +28,11 @@ import numpy as np
 
 #: Loopback addresses of the two simulated arms.
 PAIR_HOSTS = ("127.0.0.2", "127.0.0.3")
-#: Where the simulated arms' bases stand in the shared scene (and so in the world frame).
+#: Where the simulated arms' bases stand in franky-sim's scene (apart, so they never touch).
 BASE_POSITIONS = ((0.0, -0.6, 0.0), (0.0, 0.6, 0.0))
+#: Their calibration: base poses in the world of the synthetic seated person
+#: (``dresscapture.synthetic.seated_arm``), one arm on each side of the person's arm, facing it.
+WORLD_BASES = ((0.45, 0.75, 0.4, -np.pi / 2), (0.45, -0.6, 0.4, np.pi / 2))
 READY_LINE = "franky-sim ready"
 #: Realtime priority of the simulated robots (below franky's control loop, above the readers).
 SERVER_PRIORITY = 20
@@ -147,9 +150,11 @@ def _recv(sock: socket.socket, size: int) -> bytes:
 
 
 def base_pose(index: int) -> np.ndarray:
-    """``T_world_base`` of simulated arm ``index`` (the scene places the bases side by side)."""
+    """``T_world_base`` of simulated arm ``index``: :data:`WORLD_BASES` (x, y, z, yaw)."""
+    x, y, z, yaw = WORLD_BASES[index]
     pose = np.eye(4)
-    pose[:3, 3] = BASE_POSITIONS[index]
+    pose[:3, :3] = [[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]]
+    pose[:3, 3] = (x, y, z)
     return pose
 
 

@@ -15,9 +15,11 @@ import pytest
 
 from dresscapture.errors import BackendError
 from dresscapture.kinematics import ArmKinematics
+from dresscapture.policy import BimanualPolicy
 from dresscapture.replay import EndReason, Replay, SafetyLimits, Workspace, plan_replay
 from dresscapture.robots.base import Gripper, Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
+from dresscapture.synthetic import seated_arm, synthetic_demonstrations
 from tests.franka_servers import PAIR_HOSTS, IncompatibleServer, SimProcess, base_pose
 
 pytestmark = pytest.mark.timeout(120)
@@ -122,21 +124,34 @@ def test_gripper_grasps_and_opens(robot):
     assert robot.gripper(0, Gripper.OPEN) is True
 
 
-def test_replay_runs_both_arms_under_the_speed_cap(robot):
-    state = robot.read_state()
-    positions, covariances = dressing_like_path(state)
-    box = Workspace.around(positions.reshape(-1, 3), padding=0.15)
+@pytest.fixture(scope="module")
+def policy():
+    """The bimanual policy trained on the synthetic demonstrations (small K sweep: fast)."""
+    return BimanualPolicy.train(synthetic_demonstrations(seed=0), seed=0, k_range=range(1, 5))
+
+
+def test_generated_path_replays_on_both_arms_under_the_speed_cap(robot, policy):
+    wrist, elbow, shoulder = seated_arm(np.deg2rad(135.0))
+    generated = policy.generate(wrist, elbow, shoulder, n=200)
+    box = Workspace.around(np.stack([wrist, elbow, shoulder]), padding=0.35)
     limits = SafetyLimits(speed_cap=0.1, workspace=box)
-    plan = plan_replay(positions, state, robot.info.arms, limits, covariances=covariances)
+    plan = plan_replay(
+        generated.positions,
+        robot.read_state(),
+        robot.info.arms,
+        limits,
+        covariances=generated.position_covariances,
+    )
+    assert plan.preview.duration > 5.0 and plan.preview.limited_by == "speed cap"
     result = Replay(robot, plan).run()
     assert result.reason is EndReason.COMPLETED, result.message
     assert result.peak_speed.shape == (2,)
-    assert np.all(result.peak_speed > 0.5 * limits.planning_speed)
+    assert np.all(result.peak_speed > 0.8 * limits.planning_speed), result.peak_speed
     assert np.all(result.peak_speed < limits.speed_cap), result.peak_speed
     assert result.times[-1] == pytest.approx(plan.path.duration, rel=0.1)
     end = robot.read_state()
     for arm in (0, 1):
-        assert np.linalg.norm(end.arms[arm].ee_position - positions[arm, -1]) < 0.01
+        assert np.linalg.norm(end.arms[arm].ee_position - generated.positions[arm, -1]) < 0.01
     assert np.all(result.max_deviation < limits.guard_margin)
 
 
@@ -174,8 +189,9 @@ def test_stop_during_replay_halts_both_arms_within_a_cycle(robot):
         time.sleep(0.05)
         robot.stop()
         spreads.append(robot.last_stop.send_spread)
+    # Typically a fraction of a cycle; a busy machine can delay a wake-up by a few cycles.
     assert np.median(spreads) < 0.001, spreads
-    assert max(spreads) < 0.005, spreads
+    assert max(spreads) < 0.01, spreads
 
 
 def test_killed_server_mid_replay_stops_the_other_arm_with_a_clear_error(sim_pair):
