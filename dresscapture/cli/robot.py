@@ -1,9 +1,159 @@
-"""``dresscapture robot``: the real FR3 pair — check, calibrate, recover from errors."""
+"""``dresscapture robot``: the real FR3 pair — write the robot file, check, calibrate, recover.
+
+Example::
+
+    $ dresscapture robot init robots.json --hosts 172.16.0.2 172.16.1.2
+    $ dresscapture robot check --robots robots.json
+    $ dresscapture robot calibrate --robots robots.json     # touch 3 points with both arms
+    $ dresscapture robot recover --robots robots.json       # automatic error recovery
+"""
 
 from __future__ import annotations
 
 import argparse
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from dresscapture.calibration import save_calibration, three_point_calibration, touch
+from dresscapture.errors import BackendError
+from dresscapture.robots.base import Mode
+
+if TYPE_CHECKING:  # the Franka backend loads only when a command opens the arms
+    from dresscapture.robots.franka import FrankaBackend
+    from dresscapture.robots.franka.robot_file import RobotFile
+
+_log = logging.getLogger(__name__)
+
+
+def add_robot_file_argument(parser: argparse.ArgumentParser) -> None:
+    """``--robots PATH`` and ``--no-realtime``, shared by every command that opens the arms."""
+    parser.add_argument(
+        "--robots", type=Path, default=Path("robots.json"), help="robot file (see `robot init`)"
+    )
+    parser.add_argument(
+        "--no-realtime",
+        action="store_true",
+        help="do not require a realtime kernel (simulated servers only)",
+    )
+
+
+def open_pair(
+    args: argparse.Namespace, *, require_calibration: bool = True
+) -> tuple[FrankaBackend, RobotFile]:
+    """The :class:`FrankaBackend` and robot file named by ``args`` (not connected yet)."""
+    from dresscapture.robots.franka import FrankaBackend
+    from dresscapture.robots.franka.robot_file import load_robot_file
+
+    robot_file = load_robot_file(args.robots, require_calibration=require_calibration)
+    config = robot_file.config
+    if args.no_realtime:
+        config = replace(config, realtime=False)
+    return FrankaBackend(config), robot_file
+
+
+def _init(args: argparse.Namespace) -> int:
+    from dresscapture.robots.franka.robot_file import write_template
+
+    hosts = (args.hosts[0], args.hosts[1]) if args.hosts else None
+    path = write_template(args.path, hosts)
+    print(f"wrote {path}; edit the hosts, then run `dresscapture robot check --robots {path}`")
+    return 0
+
+
+def _check(args: argparse.Namespace) -> int:
+    backend, robot_file = open_pair(args, require_calibration=False)
+    if not robot_file.calibrated:
+        print(f"note: no calibration at {robot_file.calibration_path} (base poses = identity)")
+    with backend:
+        info = backend.info
+        print(f"connected: {info.library}, {info.control_rate_hz:.0f} Hz")
+        state = backend.read_state()
+        for arm, (arm_info, arm_state) in enumerate(zip(info.arms, state.arms, strict=True)):
+            host = info.extra.get(f"arm{arm}.host", "?")
+            print(
+                f"arm {arm} {arm_info.name!r} at {host}: q = {np.round(arm_state.q, 3).tolist()} "
+                f"rad, end effector at {np.round(arm_state.ee_position, 3).tolist()} m (world), "
+                f"gripper {arm_state.gripper_width * 1000:.1f} mm"
+            )
+        backend.drain(timeout=0.0)
+        time.sleep(args.seconds)
+        states = backend.drain(timeout=0.0)
+        if len(states) < 2:
+            raise BackendError("no states arrived during the check; see `robot recover`")
+        seq = np.array([s.seq for s in states])
+        span = seq[-1] - seq[0] + 1
+        print(
+            f"state stream: {len(states)} of {span} control cycles in {args.seconds:.1f} s "
+            f"({100 * len(states) / span:.1f} %), largest gap {int(np.diff(seq).max())} cycles"
+        )
+    return 0
+
+
+def _prompt(text: str) -> None:
+    input(f"{text} — press Enter ")
+
+
+def _calibrate(args: argparse.Namespace, prompt: Callable[[str], None] = _prompt) -> int:
+    backend, robot_file = open_pair(args, require_calibration=False)
+    names = [a.name for a in robot_file.config.arms]
+    touched: list[list[np.ndarray]] = [[] for _ in names]
+    with backend:
+        backend.set_mode(Mode.GUIDING)
+        print("Both arms are in guiding mode. Mark three points at least 5 cm apart, not on a")
+        print("line, that both tool tips can reach. Touch them in the same order with each arm.")
+        for point in range(3):
+            for arm, name in enumerate(names):
+                prompt(f"point {point + 1}: hold the tool tip of arm {name!r} on it")
+                _, base = touch(backend, arm, robot_file.tool_offset)
+                touched[arm].append(base)
+                print(f"  arm {name!r}: {np.round(base, 4).tolist()} m (its base frame)")
+        backend.set_mode(Mode.HOLD)
+    calibration = three_point_calibration([np.stack(t) for t in touched], names)
+    save_calibration(robot_file.calibration_path, calibration)
+    print(
+        f"wrote {robot_file.calibration_path}: the arms agree to "
+        f"{calibration.residual * 1000:.2f} mm"
+    )
+    for name, pose in zip(names, calibration.base_poses, strict=True):
+        print(f"  {name}: base at {np.round(pose[:3, 3], 4).tolist()} m (world)")
+    return 0
+
+
+def _recover(args: argparse.Namespace) -> int:
+    backend, _ = open_pair(args, require_calibration=False)
+    with backend:
+        backend.recover()
+        print("automatic error recovery done; both arms report no errors")
+    return 0
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add this module's command (not implemented yet: adds nothing)."""
+    """Add the ``robot`` command and its sub-commands."""
+    parser = subparsers.add_parser("robot", help="the real FR3 pair: check, calibrate, recover")
+    actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+
+    init = actions.add_parser("init", help="write a robot file to edit")
+    init.add_argument("path", type=Path, nargs="?", default=Path("robots.json"))
+    init.add_argument("--hosts", nargs=2, metavar=("LEFT", "RIGHT"), help="the arms' FCI hosts")
+    init.set_defaults(func=_init)
+
+    check = actions.add_parser("check", help="connect to both arms and show their state")
+    add_robot_file_argument(check)
+    check.add_argument("--seconds", type=float, default=1.0, help="how long to watch the stream")
+    check.set_defaults(func=_check)
+
+    calibrate = actions.add_parser(
+        "calibrate", help="three-point calibration: touch the same 3 points with both arms"
+    )
+    add_robot_file_argument(calibrate)
+    calibrate.set_defaults(func=_calibrate)
+
+    recover = actions.add_parser("recover", help="automatic error recovery (after a reflex)")
+    add_robot_file_argument(recover)
+    recover.set_defaults(func=_recover)
