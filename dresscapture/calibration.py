@@ -21,7 +21,7 @@ import json
 import os
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -187,6 +187,26 @@ def touch(
     world = np.mean(samples, axis=0)
     base_inv = np.linalg.inv(backend.info.arms[arm].base_pose)
     return world, base_inv[:3, :3] @ world + base_inv[:3, 3]
+
+
+def capture_points(
+    backend: Backend,
+    tool_offset: ArrayLike,
+    wait: Callable[[int, int], None],
+    n_points: int = 3,
+) -> list[FloatArray]:
+    """Touch ``n_points`` points with every arm; per arm the points (n, 3) in its base frame.
+
+    ``wait(point, arm)`` returns once the operator holds arm ``arm``'s tool tip on point
+    ``point`` (the CLI asks for Enter; the app for a click).
+    """
+    n_arms = len(backend.info.arms)
+    touched: list[list[FloatArray]] = [[] for _ in range(n_arms)]
+    for point in range(n_points):
+        for arm in range(n_arms):
+            wait(point, arm)
+            touched[arm].append(touch(backend, arm, tool_offset)[1])
+    return [np.stack(points) for points in touched]
 
 
 def save_calibration(path: str | os.PathLike[str], calibration: Calibration) -> None:

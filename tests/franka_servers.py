@@ -32,7 +32,7 @@ PAIR_HOSTS = ("127.0.0.2", "127.0.0.3")
 BASE_POSITIONS = ((0.0, -0.6, 0.0), (0.0, 0.6, 0.0))
 #: Their calibration: base poses in the world of the synthetic seated person
 #: (``dresscapture.synthetic.seated_arm``), one arm on each side of the person's arm, facing it.
-WORLD_BASES = ((0.45, 0.75, 0.4, -np.pi / 2), (0.45, -0.6, 0.4, np.pi / 2))
+WORLD_BASES = ((0.45, 0.7, 0.45, -np.pi / 2), (0.45, -0.55, 0.45, np.pi / 2))
 READY_LINE = "franky-sim ready"
 #: Realtime priority of the simulated robots (below franky's control loop, above the readers).
 SERVER_PRIORITY = 20

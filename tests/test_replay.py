@@ -172,7 +172,7 @@ def test_joint_velocity_limit_slows_the_plan():
     assert max(a.peak_joint_velocity_fraction for a in slow.preview.arms) <= 0.02 * 1.01
 
 
-def _states_along(plan, offsets, speed_scale=1.0):
+def _states_along(plan, offsets, speed_scale=1.0, delay=0.0):
     """States that follow the plan in time, drifting by ``offsets`` (A, 3) from half-way on.
 
     The drift ramps in over 2 s, slowly enough not to trip the speed check.
@@ -184,7 +184,7 @@ def _states_along(plan, offsets, speed_scale=1.0):
         for arm in (0, 1):
             pos = np.array(
                 [
-                    np.interp(t / speed_scale, times, plan.path.positions[arm, :, d])
+                    np.interp(t / speed_scale - delay, times, plan.path.positions[arm, :, d])
                     for d in range(3)
                 ]
             )
@@ -242,3 +242,12 @@ def test_watch_stops_on_overspeed_and_workspace_exit():
     boxed = plan_replay(path, state, INFOS, limits_guardless, kinematics=KIN)
     verdict = _first_verdict(_Watch(boxed), _states_along(boxed, out))
     assert verdict is not None and verdict[0] is EndReason.WORKSPACE and "arm 1" in verdict[1]
+
+
+def test_guard_tolerates_lagging_behind_the_schedule_on_the_path():
+    state = robot_state()
+    plan = plan_replay(arc_path(state, n=60), state, INFOS, SafetyLimits(), kinematics=KIN)
+    # 0.3 s behind schedule (~2 cm at this speed) but on the path: not a guard stop.
+    watch = _Watch(plan)
+    assert _first_verdict(watch, _states_along(plan, np.zeros((2, 3)), delay=0.3)) is None
+    assert watch.max_deviation.max() < 0.002

@@ -153,4 +153,3 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument("--yes", action="store_true", help="do not ask before moving")
     parser.set_defaults(func=_replay)
-

@@ -20,9 +20,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dresscapture.calibration import save_calibration, three_point_calibration, touch
+from dresscapture.calibration import capture_points, save_calibration, three_point_calibration
 from dresscapture.errors import BackendError
-from dresscapture.robots.base import Mode
+from dresscapture.robots.base import Backend, Mode
 
 if TYPE_CHECKING:  # the Franka backend loads only when a command opens the arms
     from dresscapture.robots.franka import FrankaBackend
@@ -95,26 +95,27 @@ def _check(args: argparse.Namespace) -> int:
     return 0
 
 
-def _prompt(text: str) -> None:
-    input(f"{text} — press Enter ")
-
-
-def _calibrate(args: argparse.Namespace, prompt: Callable[[str], None] = _prompt) -> int:
+def _calibrate(
+    args: argparse.Namespace, wait: Callable[[Backend, int, int], None] | None = None
+) -> int:
+    """Three-point calibration; ``wait(backend, point, arm)`` replaces the Enter prompt."""
     backend, robot_file = open_pair(args, require_calibration=False)
     names = [a.name for a in robot_file.config.arms]
-    touched: list[list[np.ndarray]] = [[] for _ in names]
+
+    def ask(point: int, arm: int) -> None:
+        input(f"point {point + 1}: hold the tool tip of arm {names[arm]!r} on it, press Enter ")
+
     with backend:
         backend.set_mode(Mode.GUIDING)
         print("Both arms are in guiding mode. Mark three points at least 5 cm apart, not on a")
         print("line, that both tool tips can reach. Touch them in the same order with each arm.")
-        for point in range(3):
-            for arm, name in enumerate(names):
-                prompt(f"point {point + 1}: hold the tool tip of arm {name!r} on it")
-                _, base = touch(backend, arm, robot_file.tool_offset)
-                touched[arm].append(base)
-                print(f"  arm {name!r}: {np.round(base, 4).tolist()} m (its base frame)")
+        touched = capture_points(
+            backend,
+            robot_file.tool_offset,
+            ask if wait is None else (lambda point, arm: wait(backend, point, arm)),
+        )
         backend.set_mode(Mode.HOLD)
-    calibration = three_point_calibration([np.stack(t) for t in touched], names)
+    calibration = three_point_calibration(touched, names)
     save_calibration(robot_file.calibration_path, calibration)
     print(
         f"wrote {robot_file.calibration_path}: the arms agree to "

@@ -35,6 +35,9 @@ FloatArray = NDArray[np.float64]
 
 _log = logging.getLogger(__name__)
 
+#: How far behind (s) and ahead of its schedule the guard looks for the closest planned point.
+LAG_WINDOW = 0.5
+LEAD_WINDOW = 0.1
 #: Window over which the measured end-effector speed is taken, seconds (robot clock): 50
 #: control cycles (a 20 Hz speed), so that one sample paired a cycle early or late between two
 #: arms' clocks does not read as a speed spike.
@@ -76,7 +79,7 @@ class ReplayResult:
     peak_speed : ndarray, shape (A,)
         Highest measured end-effector speed of each moving arm (over a 50 ms window), m/s.
     max_deviation : ndarray, shape (A,)
-        Largest distance from the planned position at the same time, m.
+        Largest distance from the planned path (its part scheduled around that time), m.
     stop_latency : float or None
         Wall time from the stop request until ``backend.stop()`` returned, s.
     """
@@ -133,15 +136,28 @@ class _Watch:
             return None
         return float(np.linalg.norm(position - start_p) / (t - start_t))
 
-    def nominal(self, t: float) -> tuple[FloatArray, FloatArray]:
-        """Planned positions (A, 3) and band covariances (A, 3, 3) at plan time ``t``."""
+    def nominal(self, t: float, measured: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Closest planned positions (A, 3) and their band covariances (A, 3, 3).
+
+        The closest point of each arm's planned path among the samples planned for
+        ``[t - LAG_WINDOW, t + LEAD_WINDOW]``: the guard asks whether the arm left the band
+        around the path, not how far it trails the schedule (a slow controller lags without
+        leaving the path; the timeout catches an arm that does not get there at all).
+        """
         path = self.plan.path
         times = path.times
-        t = float(np.clip(t, 0.0, times[-1]))
-        k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2))
-        w = (t - times[k]) / (times[k + 1] - times[k])
-        pos = (1 - w) * path.positions[:, k] + w * path.positions[:, k + 1]
-        cov = self.plan.band[:, k if w < 0.5 else k + 1]
+        lo = int(np.clip(np.searchsorted(times, t - LAG_WINDOW) - 1, 0, times.size - 2))
+        hi = int(np.clip(np.searchsorted(times, t + LEAD_WINDOW, side="right") + 1, lo + 2, None))
+        hi = min(hi, times.size)
+        start = path.positions[:, lo : hi - 1]  # (A, S, 3) segment starts
+        step = path.positions[:, lo + 1 : hi] - start
+        length2 = np.maximum(np.einsum("asi,asi->as", step, step), 1e-18)
+        u = np.clip(np.einsum("asi,asi->as", measured[:, None] - start, step) / length2, 0, 1)
+        closest = start + u[..., None] * step
+        best = np.argmin(np.linalg.norm(measured[:, None] - closest, axis=-1), axis=1)  # (A,)
+        rows = np.arange(len(self.arms))
+        pos = closest[rows, best]
+        cov = self.plan.band[rows, lo + best + (u[rows, best] >= 0.5)]
         return pos, cov
 
     def check(self, state: RobotState) -> tuple[EndReason, str] | None:
@@ -165,7 +181,7 @@ class _Watch:
                     "cap; check the arm is free to move and that no one pushed it, then replay "
                     "at a lower speed"
                 )
-        nominal, cov = self.nominal(t)
+        nominal, cov = self.nominal(t, measured)
         deviation = measured - nominal
         distance = np.linalg.norm(deviation, axis=-1)
         self.max_deviation = np.maximum(self.max_deviation, distance)
@@ -176,7 +192,7 @@ class _Watch:
         if excess[worst] > limits.guard_margin:
             return EndReason.GUARD, (
                 f"arm {self.arms[worst]} is {distance[worst] * 100:.1f} cm from its planned "
-                f"position, {excess[worst] * 100:.1f} cm outside the model's uncertainty band "
+                f"path, {excess[worst] * 100:.1f} cm outside the model's uncertainty band "
                 f"(margin {limits.guard_margin * 100:.1f} cm); something blocks the arm or the "
                 "person moved — check the scene, measure the keypoints again and re-plan"
             )

@@ -1,0 +1,101 @@
+"""The ``robot`` and ``replay`` commands against two simulated FR3 servers (real bindings)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dresscapture.calibration import load_calibration
+from dresscapture.cli import build_parser, main
+from dresscapture.cli.replay import KEYPOINTS
+from dresscapture.cli.robot import _calibrate
+from dresscapture.policy import BimanualPolicy
+from dresscapture.replay import EndReason, Replay, SafetyLimits, plan_replay
+from dresscapture.robots.base import Mode
+from dresscapture.synthetic import seated_arm, synthetic_demonstrations
+from tests.franka_servers import PAIR_HOSTS, SimProcess, base_pose
+
+pytestmark = pytest.mark.timeout(180)
+
+#: Three marks both simulated arms can reach, in the world of the synthetic person.
+MARKS = np.array([[0.33, 0.075, 0.80], [0.57, 0.075, 0.80], [0.45, 0.075, 0.97]])
+
+
+@pytest.fixture(scope="module")
+def sim_pair():
+    server = SimProcess(PAIR_HOSTS)
+    server.start()
+    try:
+        yield server
+    finally:
+        server.kill()
+
+
+def move_to_mark(backend, point: int, arm: int) -> None:
+    """What the operator's hand does: bring arm ``arm``'s tool tip onto mark ``point``.
+
+    The backend is not calibrated yet, so its world frame is each arm's base frame.
+    """
+    inv = np.linalg.inv(base_pose(arm))
+    target = inv[:3, :3] @ MARKS[point] + inv[:3, 3]
+    backend.set_mode(Mode.HOLD)
+    plan = plan_replay(
+        np.stack([[target, target]]), backend.read_state(), backend.info.arms,
+        SafetyLimits(speed_cap=0.25), arms=(arm,),
+    )  # fmt: skip
+    assert Replay(backend, plan).run().reason is EndReason.COMPLETED
+    backend.set_mode(Mode.GUIDING)
+
+
+def test_robot_file_check_calibrate_recover_and_replay(sim_pair, tmp_path, capsys):
+    robots = tmp_path / "robots.json"
+    assert main(["robot", "init", str(robots), "--hosts", *PAIR_HOSTS]) == 0
+    assert main(["robot", "init", str(robots)]) == 2  # never overwrites
+    assert json.loads(robots.read_text())["arms"][1]["host"] == PAIR_HOSTS[1]
+    capsys.readouterr()
+
+    assert main(["robot", "check", "--robots", str(robots), "--no-realtime"]) == 0
+    out = capsys.readouterr().out
+    assert "no calibration" in out and "state stream:" in out and "arm 1 'right'" in out
+
+    args = build_parser().parse_args(
+        ["robot", "calibrate", "--robots", str(robots), "--no-realtime"]
+    )
+    assert _calibrate(args, wait=move_to_mark) == 0
+    calibration = load_calibration(tmp_path / "calibration.json")
+    assert calibration.residual < 0.003
+    # The arms' placement relative to each other is recovered from the touched marks. The
+    # simulated arms stop within about a millimetre of each mark; over a 24 cm triangle that
+    # turns into a few millimetres across the 1.25 m between the bases.
+    true = np.linalg.inv(base_pose(0)) @ base_pose(1)
+    found = np.linalg.inv(calibration.base_poses[0]) @ calibration.base_poses[1]
+    assert np.linalg.norm(found[:3, 3] - true[:3, 3]) < 0.01
+    angle = np.arccos(np.clip((np.trace(found[:3, :3].T @ true[:3, :3]) - 1) / 2, -1, 1))
+    assert np.rad2deg(angle) < 0.5
+
+    assert main(["robot", "recover", "--robots", str(robots), "--no-realtime"]) == 0
+
+    # Replay a generated path for a person whose keypoints are given in the calibrated world.
+    policy = BimanualPolicy.train(synthetic_demonstrations(seed=0), seed=0, k_range=range(1, 5))
+    policy_file = policy.save(tmp_path / "synthetic.policy")
+    to_calibrated = calibration.base_poses[0] @ np.linalg.inv(base_pose(0))
+    keypoints = {
+        name: (to_calibrated[:3, :3] @ point + to_calibrated[:3, 3]).tolist()
+        for name, point in zip(KEYPOINTS, seated_arm(np.deg2rad(135.0)), strict=True)
+    }
+    keypoints_file = tmp_path / "keypoints.json"
+    keypoints_file.write_text(json.dumps(keypoints))
+    common = ["--policy", str(policy_file), "--keypoints", str(keypoints_file)]
+    common += ["--robots", str(robots), "--no-realtime"]
+    capsys.readouterr()
+    assert main(["replay", *common, "--preview"]) == 0
+    out = capsys.readouterr().out
+    assert "planned duration" in out and "nothing moved" in out
+    assert main(["replay", *common, "--run", "--yes", "--speed", "0.25"]) == 0
+    out = capsys.readouterr().out
+    assert "replay completed" in out and "peak measured speed" in out
+    peaks = [float(line.split("speed ")[1].split(" m/s")[0]) for line in out.splitlines()
+             if "peak measured speed" in line]  # fmt: skip
+    assert len(peaks) == 2 and max(peaks) < 0.25
