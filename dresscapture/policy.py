@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import warnings
@@ -35,6 +36,13 @@ from dresscapture.learning.fitting import DEFAULT_PATIENCE, ProgressCallback, Tr
 from dresscapture.learning.gmr import GMR
 from dresscapture.learning.mixture import Mixture
 from dresscapture.learning.modelfile import read_model_file, write_model_file
+from dresscapture.learning.paths import (
+    GeneratedPath,
+    PolicyWarning,
+    PostureOutOfRangeWarning,
+    SphericalStep,
+    build_path,
+)
 from dresscapture.learning.report import TrainingReport
 from dresscapture.learning.training import GMM_NAMES, train_models
 from dresscapture.smoothing import DEFAULT_FRAC
@@ -45,6 +53,7 @@ __all__ = [
     "GeneratedPath",
     "PolicyWarning",
     "PostureOutOfRangeWarning",
+    "SphericalStep",
     "TrainingCancelled",
 ]
 
@@ -59,92 +68,6 @@ _LAYOUT: dict[str, dict[str, list[Any]]] = {
     "gmm2": {"columns": ["psi", "phi2", "r2", "theta2"], "inputs": [0, 1], "outputs": [2, 3]},
     "gmm3": {"columns": ["psi", "phi1", "phi2"], "inputs": [0, 1], "outputs": [2]},
 }
-
-_PHI_STEP = 1e-5  # radians, central difference of GMR2's mean in phi2
-
-
-class PolicyWarning(UserWarning):
-    """Base of the warnings the policy issues about a generated path."""
-
-
-class PostureOutOfRangeWarning(PolicyWarning):
-    """The posture's elbow angle lies outside the range the policy was trained on."""
-
-
-@dataclass(frozen=True, eq=False)
-class GeneratedPath:
-    """Paths generated for one posture, A = 2 arms (or 1 in single-arm mode), n points each.
-
-    Attributes
-    ----------
-    positions : ndarray, shape (A, n, 3)
-        End-effector positions in world, metres. ``np.asarray(path)`` gives this array.
-    position_covariances : ndarray, shape (A, n, 3, 3)
-        Covariance of each position, m^2.
-    spherical : ndarray, shape (A, n, 3)
-        The same points as ``r`` (m), ``theta``, ``phi`` (rad) in the posture's dressing frame.
-    spherical_covariances : ndarray, shape (A, n, 3, 3)
-        GMR covariance of ``(r, theta, phi)``. For arm 1 ``phi`` is the swept input (zero
-        variance); for arm 2 it comes from GMR3 and is propagated through GMR2.
-    psi : float
-        Elbow angle of the posture, radians.
-    phi1 : ndarray, shape (n,)
-        The swept azimuth of arm 1.
-    frame : DressingFrame
-        The posture's dressing frame.
-    warnings : tuple of str
-        Everything the caller should show before using the path (extrapolation, clipping).
-    """
-
-    positions: FloatArray
-    position_covariances: FloatArray
-    spherical: FloatArray
-    spherical_covariances: FloatArray
-    psi: float
-    phi1: FloatArray
-    frame: DressingFrame = field(repr=False)
-    warnings: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        a, n = self.positions.shape[:2]
-        if self.positions.shape != (a, n, 3) or a not in (1, 2):
-            raise LearningError(
-                f"positions must have shape (1 or 2, n, 3), got {self.positions.shape}"
-            )
-        for name in ("position_covariances", "spherical_covariances"):
-            if getattr(self, name).shape != (a, n, 3, 3):
-                raise LearningError(f"{name} must have shape ({a}, {n}, 3, 3)")
-        if self.spherical.shape != (a, n, 3) or self.phi1.shape != (n,):
-            raise LearningError("spherical must have shape (A, n, 3) and phi1 shape (n,)")
-        for array in (self.positions, self.position_covariances, self.spherical,
-                      self.spherical_covariances, self.phi1):  # fmt: skip
-            if not np.all(np.isfinite(array)):
-                raise LearningError("a generated path must be finite")
-            array.setflags(write=False)
-
-    def __array__(self, dtype: Any = None, copy: bool | None = None) -> FloatArray:
-        return np.array(self.positions, dtype=dtype, copy=True if copy is None else copy)
-
-    @property
-    def n_arms(self) -> int:
-        """1 in single-arm mode, else 2."""
-        return int(self.positions.shape[0])
-
-    @property
-    def single_arm(self) -> bool:
-        """Whether only arm 1's path was generated (the paper's single-arm baseline)."""
-        return self.n_arms == 1
-
-
-def _world_jacobian(frame: DressingFrame, rtp: FloatArray) -> FloatArray:
-    """d(world position)/d(r, theta, phi) at each row of ``rtp`` (n, 3); shape (n, 3, 3)."""
-    r, theta, phi = rtp.T
-    st, ct, sp, cp = np.sin(theta), np.cos(theta), np.sin(phi), np.cos(phi)
-    local = np.empty((rtp.shape[0], 3, 3))
-    local[:, :, 0] = np.column_stack([st * cp, st * sp, ct])
-    local[:, :, 1] = np.column_stack([r * ct * cp, r * ct * sp, -r * st])
-    local[:, :, 2] = np.column_stack([-r * st * sp, r * st * cp, np.zeros_like(r)])
-    return np.asarray(frame.rotation @ local)
 
 
 @dataclass(frozen=True, eq=False)
@@ -289,64 +212,36 @@ class BimanualPolicy:
         frame = DressingFrame.from_keypoints(wrist, elbow, shoulder)
         if n < 2:
             raise LearningError(f"a path needs at least 2 points, got n={n}")
-        notes: list[tuple[str, type[Warning]]] = []
-        lo, hi = self.psi_range
-        if not lo <= frame.psi <= hi:
-            notes.append((
-                f"elbow angle {np.rad2deg(frame.psi):.1f} deg is outside the trained range "
-                f"{np.rad2deg(lo):.1f}-{np.rad2deg(hi):.1f} deg: the path is extrapolated — "
-                "check it on the twin, or record a demonstration near this posture",
-                PostureOutOfRangeWarning,
-            ))  # fmt: skip
-        phi1 = np.linspace(phi_start, phi_end, n)
-        psi = np.full(n, frame.psi)
-        inputs1 = np.column_stack([psi, phi1])
-        mean1, cov1 = self._gmrs["gmm1"].predict(inputs1)
-        spherical = [np.column_stack([mean1, phi1])]
-        spherical_cov = [np.zeros((n, 3, 3))]
-        spherical_cov[0][:, :2, :2] = cov1
-        if not single_arm:
-            mean3, var3 = self._gmrs["gmm3"].predict(inputs1)
-            phi2, var_phi2 = mean3[:, 0], var3[:, 0, 0]
-            shifted = np.concatenate([phi2, phi2 - _PHI_STEP, phi2 + _PHI_STEP])
-            mean2, cov2 = self._gmrs["gmm2"].predict(np.column_stack([np.tile(psi, 3), shifted]))
-            slope = (mean2[2 * n :] - mean2[n : 2 * n]) / (2 * _PHI_STEP)  # d(r2, theta2)/d phi2
-            cov_arm2 = np.zeros((n, 3, 3))
-            cov_arm2[:, :2, :2] = (
-                cov2[:n] + slope[:, :, None] * slope[:, None, :] * var_phi2[:, None, None]
-            )
-            cov_arm2[:, :2, 2] = cov_arm2[:, 2, :2] = slope * var_phi2[:, None]
-            cov_arm2[:, 2, 2] = var_phi2
-            spherical.append(np.column_stack([mean2[:n], phi2]))
-            spherical_cov.append(cov_arm2)
-        sph = np.stack(spherical)
-        clipped = (
-            (sph[:, :, 0] < 0).any() or (sph[:, :, 1] < 0).any() or (sph[:, :, 1] > np.pi).any()
-        )
-        if clipped:
-            sph[:, :, 0] = np.maximum(sph[:, :, 0], 0.0)
-            sph[:, :, 1] = np.clip(sph[:, :, 1], 0.0, np.pi)
-            notes.append((
-                "the regression left the valid range (r < 0 or theta outside [0, pi]) and was "
-                "clipped: this posture is far from every demonstration",
-                PolicyWarning,
-            ))  # fmt: skip
-        positions = np.stack([frame.from_spherical(arm) for arm in sph])
-        jacobians = [_world_jacobian(frame, arm) for arm in sph]
-        world_cov = np.stack(
-            [j @ c @ j.transpose(0, 2, 1) for j, c in zip(jacobians, spherical_cov, strict=True)]
+        path, notes = build_path(
+            self._gmrs, frame, np.linspace(phi_start, phi_end, n), self.psi_range, single_arm
         )
         for message, category in notes:
             warnings.warn(message, category, stacklevel=2)
-        return GeneratedPath(
-            positions=positions,
-            position_covariances=world_cov,
-            spherical=sph,
-            spherical_covariances=np.stack(spherical_cov),
-            psi=frame.psi,
-            phi1=phi1,
-            frame=frame,
-            warnings=tuple(message for message, _ in notes),
+        return path
+
+    def query(self, psi: float, phi1: float) -> SphericalStep:
+        """Both arms' GMR prediction at one ``phi1`` — the online re-planning step.
+
+        Same chain as :meth:`generate` (GMR1, GMR3, then GMR2 at the predicted ``phi2``) for a
+        single point, without the world transform: a few tens of microseconds.
+
+        Parameters
+        ----------
+        psi, phi1 : float
+            Elbow angle and arm 1's azimuth, radians.
+        """
+        if not (math.isfinite(psi) and math.isfinite(phi1)):
+            raise LearningError(f"psi and phi1 must be finite, got {psi!r} and {phi1!r}")
+        x = np.array((psi, phi1), dtype=np.float64)
+        mean1, cov1 = self._gmrs["gmm1"]._predict_one(x)
+        mean3, var3 = self._gmrs["gmm3"]._predict_one(x)
+        mean2, cov2 = self._gmrs["gmm2"]._predict_one(np.array((psi, mean3[0])))
+        return SphericalStep(
+            arm1=np.array((mean1[0], mean1[1], phi1)),
+            arm1_covariance=cov1,
+            arm2=np.array((mean2[0], mean2[1], mean3[0])),
+            arm2_covariance=cov2,
+            phi2_variance=float(var3[0, 0]),
         )
 
     def save(self, path: str | os.PathLike[str]) -> Path:

@@ -139,7 +139,7 @@ def _rms_to(phi_a, arms_a, phi_b, arms_b) -> list[float]:
 
 
 @pytest.mark.parametrize("variability", [0.0, 1.0])
-def test_leave_one_out_reproduces_held_out_postures(variability):
+def test_leave_one_out_reproduces_held_out_postures(variability, capsys):
     """Train without a demonstration, generate for its posture, compare with it.
 
     Errors are RMS world distances of both arms along the held-out demonstration, evenly
@@ -161,11 +161,12 @@ def test_leave_one_out_reproduces_held_out_postures(variability):
         nearest = min(others, key=lambda d: abs(d.psi - target.psi))
         baseline.append(_rms_to(*_curves(nearest, target.frame), phi_t, arms_t))
     errors_mm, baseline_mm = 1000 * np.array(errors), 1000 * np.array(baseline)
-    print(
-        f"\nleave-one-out (variability {variability}): policy RMS per fold [arm1, arm2] mm "
-        f"{np.round(errors_mm, 1).tolist()}, mean {errors_mm.mean():.1f} mm; nearest "
-        f"demonstration replayed: mean {baseline_mm.mean():.1f} mm"
-    )
+    with capsys.disabled():  # shown in the test output, not only on failure
+        print(
+            f"\nleave-one-out (variability {variability}): policy RMS per fold [arm1, arm2] mm "
+            f"{np.round(errors_mm, 1).tolist()}, mean {errors_mm.mean():.1f} mm; nearest "
+            f"demonstration replayed: mean {baseline_mm.mean():.1f} mm"
+        )
     if variability == 0.0:
         assert errors_mm.max() < 5.0  # the method itself: a few millimetres
     else:
@@ -327,3 +328,17 @@ def test_held_out_error_per_k_and_held_out_selection(demos):
     assert "held-out" in summary and "gmm3 (psi, phi1) -> phi2" in summary
     with pytest.raises(LearningError, match="needs held_out=True"):
         BimanualPolicy.train(demos, selection="held-out")
+
+
+def test_online_query_is_one_point_of_the_generated_path(policy):
+    path = policy.generate(*posture(137.0), n=7)
+    for i in (0, 3, 6):
+        step = policy.query(path.psi, float(path.phi1[i]))
+        np.testing.assert_allclose(step.arm1, path.spherical[0, i], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(step.arm2, path.spherical[1, i], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            step.arm1_covariance, path.spherical_covariances[0, i, :2, :2], atol=1e-15
+        )
+        assert step.phi2_variance == pytest.approx(path.spherical_covariances[1, i, 2, 2])
+    with pytest.raises(LearningError, match="finite"):
+        policy.query(float("nan"), 0.0)

@@ -178,6 +178,15 @@ class GMR:
         cov += (self._cov_flat @ beta).reshape(n_out, n_out, n)
         return np.ascontiguousarray(mean.T), np.ascontiguousarray(cov.transpose(2, 0, 1))
 
+    def predict_one(self, x: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """One query ``x`` (I,) → mean (O,), cov (O, O); the lean path of :meth:`predict`."""
+        query = np.asarray(x, dtype=np.float64)
+        if query.shape != (self.n_inputs,) or not np.isfinite(query).all():
+            raise LearningError(
+                f"a GMR query must be a finite array of shape ({self.n_inputs},), got {query!r}"
+            )
+        return self._predict_one(query)
+
     def _predict_one(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         """One query, shape (I,) → mean (O,), cov (O, O): same maths, fewer array calls."""
         n_out = self.n_outputs
