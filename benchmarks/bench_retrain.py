@@ -10,7 +10,9 @@ Measured side by side in one run:
   defaults on the demonstrations subsampled to 400 samples each, and three full scikit-learn
   sweeps K = 1..12 with default settings on all those rows (3200 x 4, 3200 x 4, 3200 x 3).
 
-Target (issue 2): under 1 s end to end. Demonstration synthesis and imports are not timed.
+Target (issue 2): under 1 s end to end. Demonstration synthesis and imports are not timed. The
+in-process retrain's CPU time is printed too: on a machine shared with other jobs it is what the
+wall time would be without them.
 
     $ python benchmarks/bench_retrain.py
 """
@@ -59,12 +61,12 @@ def plain_retrain(demos: list) -> None:
             int(np.argmin(bics))
 
 
-def timed(function, repeats: int) -> list[float]:
+def timed(function, repeats: int, clock=time.perf_counter) -> list[float]:
     out = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         function()
-        out.append(time.perf_counter() - start)
+        out.append(clock() - start)
     return out
 
 
@@ -76,6 +78,8 @@ def main() -> None:
     BimanualPolicy.train(demos)  # imports and first-call costs out of the way
 
     serial = timed(lambda: BimanualPolicy.train(demos), repeats=7)
+    # CPU time of this process: what the wall time is on an otherwise idle machine.
+    cpu = timed(lambda: BimanualPolicy.train(demos), repeats=5, clock=time.process_time)
     parallel = timed(lambda: BimanualPolicy.train(demos, workers=2), repeats=7)
     plain = timed(lambda: plain_retrain(demos), repeats=2)
     held = timed(lambda: BimanualPolicy.train(demos, held_out=True, workers=2), repeats=1)
@@ -87,7 +91,8 @@ def main() -> None:
     print(f"chosen K (and K tried before the BIC sweep stopped): {ks}")
     print(
         f"retrain, in-process: median {med['serial'] * 1e3:.0f} ms "
-        f"(min {min(serial) * 1e3:.0f}, max {max(serial) * 1e3:.0f})  [target < 1 s]"
+        f"(min {min(serial) * 1e3:.0f}, max {max(serial) * 1e3:.0f}); CPU time median "
+        f"{statistics.median(cpu) * 1e3:.0f} ms  [target < 1 s]"
     )
     print(
         f"retrain, 2 worker processes: median {med['parallel'] * 1e3:.0f} ms "

@@ -10,9 +10,12 @@ Two things matter in practice:
   that *falls* — as ``phi`` does along every dressing demonstration — it silently returns
   garbage. :func:`lowess_smooth` always sorts ``x`` itself (stable) and returns the fit in the
   input's order, so ascending, descending and unordered input give the same answer.
-* **Cost.** A recording at several hundred Hz gives thousands of samples; ``delta`` (default
-  1 % of the ``x`` range) makes LOWESS fit locally only every ``delta`` and interpolate between,
-  which changes the result far below the sensor noise and cuts the time by an order of magnitude.
+* **Cost.** A recording at 1 kHz gives ten thousand samples per trial, far more than the model
+  needs, and LOWESS time grows with the sample count. :func:`bin_means` first averages the
+  samples in a few hundred equal bins of ``x`` (which also stops a pause, many samples at one
+  ``x``, from outweighing the motion); ``delta`` (default 1 % of the ``x`` range) then makes
+  LOWESS fit locally only every ``delta`` and interpolate between — both change the result far
+  below the sensor noise and cut the time by an order of magnitude.
 """
 
 from __future__ import annotations
@@ -30,8 +33,52 @@ DEFAULT_FRAC = 0.05
 #: Default ``delta`` as a fraction of the ``x`` range.
 DEFAULT_DELTA_FRACTION = 0.01
 
-#: Default number of robustifying iterations (downweights sensor glitches).
-DEFAULT_ITERATIONS = 1
+#: Default number of robustifying iterations. None: the policy smooths bin means of positions
+#: computed from joint encoders, which have no outliers to down-weight, and each iteration
+#: costs as much as the fit itself. Raise it for data with glitches.
+DEFAULT_ITERATIONS = 0
+
+
+def bin_means(x: ArrayLike, y: ArrayLike, n_bins: int) -> tuple[FloatArray, FloatArray]:
+    """Average samples in ``n_bins`` equal-width bins of ``x``.
+
+    Parameters
+    ----------
+    x : array-like, shape (N,)
+    y : array-like, shape (N,) or (N, M)
+        Finite samples.
+    n_bins : int
+        Bins over ``[min(x), max(x)]``; empty bins are dropped.
+
+    Returns
+    -------
+    x_mean : ndarray, shape (B,)
+        Mean ``x`` of each non-empty bin, increasing.
+    y_mean : ndarray, shape (B,) or (B, M)
+        Mean ``y`` of the same samples.
+    """
+    xs = np.asarray(x, dtype=np.float64)
+    ys = np.asarray(y, dtype=np.float64)
+    columns = ys.reshape(xs.shape[0], -1) if ys.ndim > 1 else ys[:, None]
+    if xs.ndim != 1 or columns.shape[0] != xs.shape[0] or n_bins < 1:
+        raise LearningError(
+            f"bin_means needs x (N,) and y (N,) or (N, M), got {xs.shape}, {ys.shape}"
+        )
+    if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(columns))):
+        raise LearningError("bin_means input contains NaN or inf")
+    lo, hi = float(xs.min()), float(xs.max())
+    width = (hi - lo) / n_bins if hi > lo else 1.0
+    index = np.minimum(((xs - lo) / width).astype(np.int64), n_bins - 1)
+    counts = np.bincount(index, minlength=n_bins)
+    keep = counts > 0
+    x_mean = np.bincount(index, weights=xs, minlength=n_bins)[keep] / counts[keep]
+    y_mean = (
+        np.column_stack(
+            [np.bincount(index, weights=col, minlength=n_bins)[keep] for col in columns.T]
+        )
+        / counts[keep, None]
+    )
+    return x_mean, (y_mean if ys.ndim > 1 else y_mean[:, 0])
 
 
 def lowess_smooth(

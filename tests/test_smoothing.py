@@ -7,7 +7,7 @@ import pytest
 from statsmodels.nonparametric.smoothers_lowess import lowess
 
 from dresscapture.errors import LearningError
-from dresscapture.smoothing import lowess_on_grid, lowess_smooth
+from dresscapture.smoothing import bin_means, lowess_on_grid, lowess_smooth
 
 
 def falling_series(n: int = 600, seed: int = 0):
@@ -69,3 +69,18 @@ def test_lowess_rejects_bad_series():
         lowess_smooth([0.0, 1.0, np.nan, 3.0], [1.0, 2.0, 3.0, 4.0])
     with pytest.raises(LearningError, match="same length"):
         lowess_smooth([0.0, 1.0, 2.0], [1.0, 2.0])
+
+
+def test_bin_means_average_each_bin_and_make_density_irrelevant():
+    rng = np.random.default_rng(3)
+    x = np.concatenate([np.full(500, 1.5), rng.uniform(-1.5, 1.5, 3000)])  # a long pause
+    y = np.column_stack([x**2, np.sin(x)]) + rng.normal(0.0, 0.01, (x.size, 2))
+    xb, yb = bin_means(x, y, 60)
+    assert xb.shape == (60,) and yb.shape == (60, 2)
+    assert np.all(np.diff(xb) > 0)
+    # The 500 paused samples land in one bin and weigh like any other bin.
+    assert 1.49 < xb[-1] <= 1.5
+    np.testing.assert_allclose(yb[:, 1], np.sin(xb), atol=0.01)
+    one_d_x, one_d_y = bin_means(x, y[:, 0], 60)
+    np.testing.assert_array_equal(one_d_y, yb[:, 0])
+    np.testing.assert_array_equal(one_d_x, xb)

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from dresscapture.errors import GeometryError, LearningError
 from dresscapture.geometry import DressingFrame
-from dresscapture.smoothing import DEFAULT_FRAC, lowess_on_grid
+from dresscapture.smoothing import DEFAULT_FRAC, bin_means, lowess_on_grid
 
 FloatArray = NDArray[np.float64]
 
@@ -26,6 +26,10 @@ MIN_SAMPLES = 20
 #: How far from +-pi/2 (radians) a demonstration's azimuth may start and end. The paper's
 #: demonstrations run from about +pi/2 at the wrist to about -pi/2 at the shoulder.
 SWEEP_TOLERANCE = np.pi / 4
+
+#: Azimuth bins per resampled row: the recording is first averaged in ``BINS_PER_ROW * n`` bins
+#: of azimuth, then LOWESS-smoothed (see :mod:`dresscapture.smoothing`).
+BINS_PER_ROW = 4
 
 #: Fraction of the samples at each end used to judge where the azimuth starts and ends.
 _END_FRACTION = 0.05
@@ -161,9 +165,9 @@ def _check_sweep(phi: FloatArray, label: str, arm_name: str) -> None:
 
 
 def prepare(
-    demo: Demonstration, *, n: int = 200, frac: float = DEFAULT_FRAC
+    demo: Demonstration, *, n: int = 100, frac: float = DEFAULT_FRAC
 ) -> PreparedDemonstration:
-    """Check the azimuth sweep, LOWESS-smooth and resample one demonstration.
+    """Check the azimuth sweep, average in azimuth bins, LOWESS-smooth and resample.
 
     Parameters
     ----------
@@ -184,16 +188,19 @@ def prepare(
     r2, theta2, phi2 = sph2.T
     _check_sweep(phi1, label, "arm 1")
     _check_sweep(phi2, label, "arm 2")
-    grid1 = np.linspace(phi1.max(), phi1.min(), n)
-    grid2 = np.linspace(phi2.max(), phi2.min(), n)
     psi = np.full(n, demo.psi)
 
-    def smooth(x: FloatArray, y: FloatArray, grid: FloatArray) -> FloatArray:
-        return lowess_on_grid(x, y, grid, frac=frac)
+    def smoothed(x: FloatArray, *series: FloatArray) -> FloatArray:
+        """(n, 1 + len(series)): an even grid over ``x`` and each series' LOWESS fit on it."""
+        x_bins, y_bins = bin_means(x, np.column_stack(series), BINS_PER_ROW * n)
+        grid = np.linspace(x_bins[-1], x_bins[0], n)  # falling, as phi along the demonstration
+        fits = [lowess_on_grid(x_bins, y_bins[:, j], grid, frac=frac) for j in range(len(series))]
+        return np.column_stack([grid, *fits])
 
-    gmm1 = np.column_stack([psi, grid1, smooth(phi1, r1, grid1), smooth(phi1, theta1, grid1)])
-    gmm2 = np.column_stack([psi, grid2, smooth(phi2, r2, grid2), smooth(phi2, theta2, grid2)])
-    gmm3 = np.column_stack([psi, grid1, smooth(phi1, phi2, grid1)])
+    by_phi1 = smoothed(phi1, r1, theta1, phi2)
+    gmm1 = np.column_stack([psi, by_phi1[:, :3]])
+    gmm3 = np.column_stack([psi, by_phi1[:, 0], by_phi1[:, 3]])
+    gmm2 = np.column_stack([psi, smoothed(phi2, r2, theta2)])
     for array in (gmm1, gmm2, gmm3):
         array.setflags(write=False)
     return PreparedDemonstration(

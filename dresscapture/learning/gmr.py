@@ -95,16 +95,19 @@ class GMR:
             [-np.einsum("kij,kj->ki", inv_chol, mu_i).ravel(),
              (mu_o - np.einsum("koi,ki->ko", regression, mu_i)).ravel()]
         )[:, None]  # fmt: skip
+        # The same with the bias as a last column, for queries given a row of ones: one product.
+        self._weights_bias = np.ascontiguousarray(np.column_stack([self._weights, self._bias]))
         self._log_norm = log_norm[:, None]
         self._cov_flat = np.ascontiguousarray(cond_cov.reshape(k, n_out * n_out).T)  # (O*O, K)
         self._split = k * n_in
-        # Single-query path: -0.5 * (sum of the I squared whitened coordinates of each
-        # component) as one (K, K*I) product, and the biases as flat vectors.
+        # -0.5 * (sum of the I squared whitened coordinates of each component) as one (K, K*I)
+        # product; the biases also as flat vectors for the single-query path.
         self._half_sum = np.kron(np.eye(k), np.full((1, n_in), -0.5))
         self._bias_flat = self._bias[:, 0].copy()
         self._log_norm_flat = log_norm.copy()
         for array in (
             self.component_covariances, self.regression, self._weights, self._bias,
+            self._weights_bias,
             self._log_norm, self._cov_flat, self._half_sum, self._bias_flat, self._log_norm_flat,
         ):  # fmt: skip
             array.setflags(write=False)
@@ -134,12 +137,16 @@ class GMR:
     def _weights_of(self, query: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Responsibilities (K, N) and conditional means (K, O, N) for checked queries (N, I)."""
         n, k = query.shape[0], self.mixture.n_components
-        projected = self._weights @ query.T + self._bias  # (K*I + K*O, N)
-        whitened = projected[: self._split].reshape(k, self.n_inputs, n)
-        log_p = self._log_norm - 0.5 * (whitened * whitened).sum(axis=1)  # (K, N)
+        augmented = np.empty((self.n_inputs + 1, n))
+        augmented[:-1] = query.T
+        augmented[-1] = 1.0
+        projected = self._weights_bias @ augmented  # (K*I + K*O, N)
+        whitened = projected[: self._split]
+        log_p = self._half_sum @ (whitened * whitened)  # -0.5 * Mahalanobis^2, (K, N)
+        log_p += self._log_norm
         log_p -= log_p.max(axis=0)
-        beta = np.exp(log_p)
-        beta /= beta.sum(axis=0)
+        beta = np.exp(log_p, out=log_p)
+        beta *= 1.0 / beta.sum(axis=0)
         return beta, projected[self._split :].reshape(k, self.n_outputs, n)
 
     def responsibilities(self, x: ArrayLike) -> FloatArray:
@@ -171,12 +178,11 @@ class GMR:
             return mean[None, :], cov[None, :, :]
         n, n_out = query.shape[0], self.n_outputs
         beta, means = self._weights_of(query)
-        mean = (beta[:, None, :] * means).sum(axis=0)  # (O, N)
+        mean = np.einsum("kn,kon->on", beta, means)  # (O, N)
         spread = means - mean  # (K, O, N)
-        weighted = spread * beta[:, None, :]
-        cov = (weighted[:, :, None, :] * spread[:, None, :, :]).sum(axis=0)  # (O, O, N)
-        cov += (self._cov_flat @ beta).reshape(n_out, n_out, n)
-        return np.ascontiguousarray(mean.T), np.ascontiguousarray(cov.transpose(2, 0, 1))
+        cov = np.einsum("kin,kjn->nij", spread * beta[:, None, :], spread)  # (N, O, O)
+        cov += (self._cov_flat @ beta).T.reshape(n, n_out, n_out)
+        return mean.T, cov
 
     def predict_one(self, x: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """One query ``x`` (I,) → mean (O,), cov (O, O); the lean path of :meth:`predict`."""
