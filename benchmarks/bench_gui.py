@@ -10,12 +10,24 @@ Parts, each printed with a ratio against a reference measured in the same proces
     The live plot's highest redraw rate (6 curves x 5,000 samples, new samples every frame)
     against a plain pyqtgraph plot of the same data drawn the straightforward way (auto-ranged
     axes). Both redraw synchronously in a tight loop.
+``recording``
+    The record page on the MuJoCo twin: first the live plot alone on its 60 Hz timer, fed by a
+    1 kHz thread (the reference), then while the twin records a demonstration (the scripted
+    expert's pull, through the real recording loop into a session file) and renders the 3-D
+    view. Prints the redraw rates, their ratio, the scene's frame rate and the longest
+    GUI-thread block during each.
+``training``
+    The longest GUI-thread block while the training panel retrains on the synthetic
+    demonstrations (the policy's default worker processes), against the same page idle.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
+import tempfile
+import threading
 import time
 from collections.abc import Callable
 
@@ -24,6 +36,7 @@ import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
 from ui import style
+from ui.app import make_application
 from ui.live_plot import LivePlot
 
 N_SAMPLES = 5000
@@ -128,21 +141,157 @@ def bench_plot(app: QtWidgets.QApplication, seconds: float) -> None:
     print(f"       plain pyqtgraph (auto-ranged): {ref_fps:7.1f} redraws/s")
     print(f"       LivePlot:                      {live_fps:7.1f} redraws/s")
     print(f"       ratio LivePlot / plain:        {live_fps / ref_fps:7.2f}x  (points {points[0]})")
-    reference.close()
-    live.close()
+    _dispose(app, reference)
+    _dispose(app, live)
+
+
+def _dispose(app: QtWidgets.QApplication, widget: QtWidgets.QWidget) -> None:
+    """Close and delete a widget in the GUI thread, so that no garbage collection in another
+    thread (a training worker) ever finalises it."""
+    widget.close()
+    widget.deleteLater()
+    app.sendPostedEvents(None, QtCore.QEvent.Type.DeferredDelete)
+    gc.collect()
+
+
+def _pump(app: QtWidgets.QApplication, seconds: float) -> None:
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        app.processEvents(QtCore.QEventLoop.ProcessEventsFlag.AllEvents, 5)
+        time.sleep(0.001)
+
+
+def _feed_thread(live: LivePlot, stop: threading.Event) -> threading.Thread:
+    def feed() -> None:
+        n = 0
+        while not stop.is_set():
+            t, v = _samples(16, n)
+            live.buffer.extend(t, v)
+            n += 16
+            time.sleep(0.016)
+
+    thread = threading.Thread(target=feed, daemon=True)
+    thread.start()
+    return thread
+
+
+def bench_recording(app: QtWidgets.QApplication, seconds: float) -> None:
+    from dresscapture.robots.sim import SimBackend, SimConfig
+    from dresscapture.session.records import Garment, KeypointSet, TrialInfo
+    from dresscapture.session.store import SessionStore
+    from dresscapture.sim.expert import DressingExpert, ExpertStyle
+    from ui.backends import prepare_demonstration, renderer_for
+    from ui.record_page import RecordPage
+
+    monitor = StallMonitor()
+    page = RecordPage()
+    page.resize(1500, 900)
+    page.show()
+    _pump(app, 0.5)
+
+    stop = threading.Event()
+    feeder = _feed_thread(page.live, stop)
+    before = page.live.redraws
+    monitor.start()
+    _pump(app, seconds)
+    monitor.stop()
+    alone_fps = (page.live.redraws - before) / seconds
+    alone_stall = monitor.longest_s
+    stop.set()
+    feeder.join()
+
+    with tempfile.TemporaryDirectory() as folder, SimBackend(SimConfig.posture(135.0)) as robot:
+        store = SessionStore(folder)
+        page.set_context(robot, store)
+        wrist, elbow, shoulder = robot.subject_keypoints()
+        keypoints = KeypointSet.from_points(wrist, elbow, shoulder, "scripted")
+        expert = DressingExpert((wrist, elbow, shoulder), ExpertStyle.sample(0))
+        trial = TrialInfo(garment=Garment(kind="tight", armscye_circumference=0.45))
+        page.link.start(robot, store, trial, expert, keypoints, prepare=prepare_demonstration)
+        deadline = time.perf_counter() + 60
+        while not page.link.recording and time.perf_counter() < deadline:
+            _pump(app, 0.05)
+        if not page.link.recording:
+            raise SystemExit("the recording did not start")
+        assert renderer_for(robot) is not None
+        _pump(app, 1.0)
+        before, frames = page.live.redraws, page.scene.frames_shown
+        monitor.start()
+        _pump(app, seconds)
+        monitor.stop()
+        recording_fps = (page.live.redraws - before) / seconds
+        scene_fps = (page.scene.frames_shown - frames) / seconds
+        status = page.link.recorder.status() if page.link.recorder else None
+        page.shutdown()
+    _dispose(app, page)
+    print(f"record live plot on its 60 Hz timer, fed at 1 kHz: {alone_fps:6.1f} redraws/s,")
+    print(f"       longest GUI block {alone_stall * 1000:6.1f} ms")
+    print(f"       while the twin records and renders:    {recording_fps:6.1f} redraws/s,")
+    print(
+        f"       longest GUI block {monitor.longest_s * 1000:6.1f} ms "
+        f"(99th percentile {monitor.percentile_ms(99):.1f} ms)"
+    )
+    print(f"       ratio recording / alone:               {recording_fps / alone_fps:6.2f}x")
+    print(
+        f"       scene view {scene_fps:.1f} frames/s; recording dropped "
+        f"{status.dropped if status else '?'} of {status.samples if status else '?'} samples"
+    )
+
+
+def bench_training(app: QtWidgets.QApplication, seconds: float) -> None:
+    from dresscapture.policy import BimanualPolicy
+    from dresscapture.synthetic import synthetic_demonstrations
+    from ui.training_panel import TrainingOutcome, TrainingPanel
+
+    demos = synthetic_demonstrations(seed=0)
+
+    def train(progress, cancel, held_out):  # type: ignore[no-untyped-def]
+        policy = BimanualPolicy.train(demos, held_out=held_out, progress=progress, cancel=cancel)
+        return TrainingOutcome(policy, demos)
+
+    panel = TrainingPanel(train)
+    panel.resize(1500, 950)
+    panel.show()
+    monitor = StallMonitor()
+    _pump(app, 0.5)
+    monitor.start()
+    _pump(app, seconds)
+    monitor.stop()
+    idle = monitor.longest_s
+    monitor.start()
+    start = time.perf_counter()
+    panel.start_training()
+    while panel.training:
+        _pump(app, 0.05)
+    took = time.perf_counter() - start
+    monitor.stop()
+    during = monitor.longest_s
+    print(f"train  retrain of 8 synthetic demonstrations with held-out error: {took:.1f} s")
+    print(
+        f"       longest GUI block idle {idle * 1000:6.1f} ms, while training "
+        f"{during * 1000:6.1f} ms (99th percentile {monitor.percentile_ms(99):.1f} ms),"
+    )
+    print(
+        f"       drawing the result included; ratio training / idle {during / max(idle, 1e-4):.1f}x"
+    )
+    panel.close()
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="length of each measurement")
-    parser.add_argument("parts", nargs="*", default=[], help="plot (default: all)")
+    parser.add_argument(
+        "parts", nargs="*", default=[], help="plot, recording, training (default: all)"
+    )
     args = parser.parse_args(argv)
-    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
-    assert isinstance(app, QtWidgets.QApplication)
-    style.apply(app)
-    parts = set(args.parts or ["plot"])
+    app = make_application(sys.argv[:1])  # as the app starts: style, thread switch interval
+    parts = set(args.parts or ["plot", "recording", "training"])
     if "plot" in parts:
         bench_plot(app, args.seconds)
+    if "recording" in parts:
+        bench_recording(app, args.seconds)
+    if "training" in parts:
+        bench_training(app, args.seconds)
     return 0
 
 

@@ -21,6 +21,13 @@ from ui.tasks import describe_error
 
 _log = logging.getLogger(__name__)
 
+#: The interpreter's thread switch interval while the app runs, s. With Python's default 5 ms a
+#: busy thread (the twin's physics, the session writer) holds the interpreter lock for whole
+#: slices while the render thread and the GUI thread queue behind it: measured here, the twin's
+#: 640×480 frame took 0.9–1.1 s at 5 ms and 0.14–0.23 s at 1 ms, and the GUI thread's longest
+#: wait fell from 55–126 ms to 16–37 ms.
+SWITCH_INTERVAL_S = 0.001
+
 
 def install_exception_hook(window: MainWindow) -> None:
     """Route uncaught exceptions of the GUI thread to the window's error banner."""
@@ -41,6 +48,7 @@ def make_application(argv: Sequence[str] | None = None) -> QtWidgets.QApplicatio
     app = existing if isinstance(existing, QtWidgets.QApplication) else None
     if app is None:
         app = QtWidgets.QApplication(list(argv or sys.argv[:1]))
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     app.setApplicationName("dresscapture")
     app.setOrganizationName("dresscapture")
     style.apply(app)

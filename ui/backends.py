@@ -7,11 +7,17 @@ logic of its own.
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
 
 from dresscapture.errors import BackendError
 from dresscapture.robots.base import Backend, Driver, Gripper, Mode
+from dresscapture.sim.render import OrbitCamera
 from ui.scene_view import RendererFactory
 
 BackendKind = Literal["sim", "real", "synthetic"]
@@ -34,6 +40,11 @@ class BackendChoice:
     garment: str = "tight"
     psi_deg: float = 135.0
     seed: int = 0
+    realtime: bool = True
+    """The twin paces its physics at wall-clock time (False: as fast as it is read); the real
+    pair requires a realtime kernel (False: simulated servers only)."""
+    robot_file: Path | None = None
+    """The real pair's robot file (hosts, calibration; ``dresscapture robot init`` writes one)."""
 
     def __post_init__(self) -> None:
         if self.kind not in ("sim", "real", "synthetic"):
@@ -46,10 +57,23 @@ def make_backend(choice: BackendChoice) -> Backend:
         from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
 
         return SyntheticBackend(SyntheticConfig(seed=choice.seed))
-    raise BackendError(
-        f"the {choice.kind} backend is not available in this build yet; "
-        "start the app with --backend synthetic"
-    )
+    if choice.kind == "sim":
+        from dresscapture.robots.sim import SimBackend, SimConfig
+
+        config = SimConfig.posture(
+            choice.psi_deg, choice.garment, realtime=choice.realtime, seed=choice.seed
+        )
+        return SimBackend(config)
+    from dresscapture.cli.robot import open_pair
+
+    if choice.robot_file is None:
+        raise BackendError(
+            "the real arms need a robot file: start with --robots FILE "
+            "(`dresscapture robot init FILE` writes one to fill in)"
+        )
+    namespace = argparse.Namespace(robots=choice.robot_file, no_realtime=not choice.realtime)
+    backend, _ = open_pair(namespace)  # the same call as `dresscapture replay` and `robot check`
+    return backend
 
 
 def has_expert(backend: Backend) -> bool:
@@ -74,6 +98,25 @@ def prepare_demonstration(backend: Backend) -> None:
     backend.set_mode(Mode.GUIDING)
 
 
-def renderer_for(backend: Backend) -> RendererFactory | None:
+class _TwinFrames:
+    """The twin's renderer drawing the backend's newest snapshot (made in the render thread)."""
+
+    def __init__(self, backend: Backend, width: int, height: int) -> None:
+        from dresscapture.sim.render import Renderer
+
+        self._backend = backend
+        self._renderer = Renderer(backend.scene.model, width=width, height=height)  # type: ignore[attr-defined]
+
+    def render(self, camera: OrbitCamera) -> NDArray[np.uint8]:
+        self._renderer.camera = camera
+        return self._renderer.render(self._backend.snapshot())  # type: ignore[attr-defined]
+
+    def close(self) -> None:
+        self._renderer.close()
+
+
+def renderer_for(backend: Backend, width: int = 640, height: int = 480) -> RendererFactory | None:
     """A factory of the backend's offscreen renderer (the twin), or ``None`` if it has none."""
-    return None
+    if backend.info.kind != "sim":
+        return None
+    return lambda: _TwinFrames(backend, width, height)

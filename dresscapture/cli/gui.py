@@ -7,7 +7,7 @@ Example::
 
     $ dresscapture gui                          # the MuJoCo twin, store from $DRESSCAPTURE_STORE
     $ dresscapture gui --backend sim --store sessions --garment loose --psi 128
-    $ dresscapture gui --backend real --store /data/dressing
+    $ dresscapture gui --backend real --robots robots.json --store /data/dressing
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import argparse
 import os
 from pathlib import Path
 
+from dresscapture.cli.robot import add_robot_file_argument
 from dresscapture.errors import DresscaptureError
 
 
@@ -43,6 +44,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--psi", type=float, default=135.0, help="the twin subject's elbow angle, degrees"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the twin and the expert")
+    add_robot_file_argument(parser)
     parser.add_argument("--operator", default="", help="who is recording (stored per trial)")
     parser.set_defaults(func=run)
 
@@ -66,7 +68,12 @@ def run(args: argparse.Namespace) -> int:
         ) from error
     config = AppConfig(
         backend=BackendChoice(
-            kind=args.backend, garment=args.garment, psi_deg=args.psi, seed=args.seed
+            kind=args.backend,
+            garment=args.garment,
+            psi_deg=args.psi,
+            seed=args.seed,
+            realtime=not args.no_realtime,
+            robot_file=args.robots,
         ),
         store=_store(args.store),
         operator=args.operator,
