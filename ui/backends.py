@@ -78,23 +78,29 @@ def make_backend(choice: BackendChoice) -> Backend:
 
 def has_expert(backend: Backend) -> bool:
     """Whether a scripted demonstrator exists for ``backend``."""
-    return backend.info.kind in ("synthetic",)
+    return backend.info.kind in ("synthetic", "sim")
 
 
-def expert_for(backend: Backend, seed: int) -> Driver:
-    """The scripted demonstrator of ``backend`` (touches the keypoints, then dresses)."""
+def expert_for(backend: Backend, seed: int, touch: bool = True) -> Driver:
+    """The scripted demonstrator of ``backend``: touches the keypoints (unless ``touch`` is
+    False and the recording reuses keypoints measured before), then dresses."""
     if backend.info.kind == "synthetic":
         from dresscapture.robots.synthetic_driver import SyntheticDresser
 
         return SyntheticDresser.for_seed(seed)
+    if backend.info.kind == "sim":
+        from ui.twin_expert import TwinExpert
+
+        return TwinExpert(backend, seed=seed, touch=touch)
     raise BackendError(f"there is no scripted expert for the {backend.info.kind} backend")
 
 
-def prepare_demonstration(backend: Backend) -> None:
-    """Get the arms ready to be guided (grippers on the garment, guiding mode), as
-    ``dresscapture record`` does."""
-    for arm in range(len(backend.info.arms)):
-        backend.gripper(arm, Gripper.GRASP)
+def prepare_demonstration(backend: Backend, grasp: bool = True) -> None:
+    """Get the arms ready to be guided, as ``dresscapture record`` does: grippers on the garment
+    (unless the demonstrator grasps it itself, as the twin's expert does), guiding mode."""
+    if grasp:
+        for arm in range(len(backend.info.arms)):
+            backend.gripper(arm, Gripper.GRASP)
     backend.set_mode(Mode.GUIDING)
 
 

@@ -115,11 +115,11 @@ class RecordPage(QtWidgets.QWidget):
             operator=self.panel.operator.text().strip(),
         )
 
-    def _driver(self, backend: Backend) -> Driver | None:
+    def _driver(self, backend: Backend, reuse: bool) -> Driver | None:
         kind = self.panel.driver_kind
         self.teleop = None
         if kind == "expert":
-            return backends.expert_for(backend, seed=self._trial_seed)
+            return backends.expert_for(backend, seed=self._trial_seed, touch=not reuse)
         if kind == "teleop":
             self.teleop = Teleop()
             return self.teleop
@@ -137,7 +137,7 @@ class RecordPage(QtWidgets.QWidget):
             self.keypoints = None
             self.wizard.restart()
         try:
-            driver = self._driver(backend)
+            driver = self._driver(backend, reuse)
             self.link.start(
                 backend,
                 store,
