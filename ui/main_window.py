@@ -143,6 +143,7 @@ class MainWindow(QtWidgets.QMainWindow):
             self.errors.show_error("Stop the recording or replay before changing the posture.")
             return
         self._close_backend()
+        self.record.forget_keypoints()
         self.config = replace(self.config, backend=replace(self.config.backend, psi_deg=psi_deg))
         self._connect(self.config.backend)
 

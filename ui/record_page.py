@@ -89,6 +89,8 @@ class RecordPage(QtWidgets.QWidget):
         self.backend = backend
         self.store = store
         if backend is not None:
+            rate = backend.info.control_rate_hz
+            self.live.set_window(self.live.buffer.capacity / rate)
             self.panel.set_available(
                 expert=backends.has_expert(backend),
                 teleop_ok=backend.info.can_guide_by_targets,
@@ -96,6 +98,14 @@ class RecordPage(QtWidgets.QWidget):
             )
         self.scene.set_renderer(None if backend is None else backends.renderer_for(backend))
         self._update_controls()
+
+    def forget_keypoints(self) -> None:
+        """The posture changed (the twin was rebuilt): earlier keypoints no longer apply."""
+        if not self.link.recording:
+            self.keypoints = None
+            self.panel.reuse_keypoints.setChecked(False)
+            self.wizard.restart()
+            self._update_controls()
 
     def _update_controls(self) -> None:
         recording = self.link.recording
