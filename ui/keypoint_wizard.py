@@ -41,15 +41,18 @@ class FrameDrawing(pg.PlotWidget):
         self.showGrid(x=True, y=True, alpha=0.2)
         self.setMinimumHeight(200)
         self._items: list[pg.GraphicsObject] = []
+        self.getPlotItem().setVisible(False)  # nothing to draw before the three keypoints
 
     def clear_frame(self) -> None:
         for item in self._items:
             self.removeItem(item)
         self._items = []
+        self.getPlotItem().setVisible(False)
 
     def show_frame(self, frame: DressingFrame) -> None:
         """Draw the keypoints, the frame's origin and x / y axes, and the φ sweep, in cm."""
         self.clear_frame()
+        self.getPlotItem().setVisible(True)
         pts = frame.transform_world_to_frame(np.stack([frame.wrist, frame.elbow, frame.shoulder]))
         xy = 100.0 * pts[:, :2]
         reach = float(np.max(np.linalg.norm(xy, axis=1)))
@@ -243,7 +246,7 @@ class KeypointWizard(QtWidgets.QGroupBox):
     def _update(self) -> None:
         for i, name in enumerate(KEYPOINTS):
             if i < len(self._points):
-                mm = 1000.0 * self._points[i]
+                mm = np.round(1000.0 * self._points[i]) + 0.0  # + 0.0: no "-0"
                 text = f"({mm[0]:.0f}, {mm[1]:.0f}, {mm[2]:.0f}) mm"
             else:
                 text = "← next" if i == self.step else "—"

@@ -72,6 +72,9 @@ class RecordPanel(QtWidgets.QGroupBox):
         drivers_layout = QtWidgets.QVBoxLayout(drivers)
         drivers_layout.setContentsMargins(0, 2, 0, 2)
         drivers_layout.setSpacing(4)
+        drivers.setSizePolicy(
+            QtWidgets.QSizePolicy.Policy.Preferred, QtWidgets.QSizePolicy.Policy.Fixed
+        )
         for radio in (self.expert, self.teleop, self.by_hand):
             drivers_layout.addWidget(radio)
         form.addRow("demonstrator", drivers)

@@ -9,6 +9,7 @@ off the GUI thread. Nothing here reads the robot or writes the file itself.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 from collections.abc import Callable
@@ -114,10 +115,8 @@ class RecordingLink(QtCore.QObject):
         if self._buffer is not None and update.spherical is not None and update.times.size:
             spherical = update.spherical[:, :2, :].reshape(update.times.size, 6)
             self._buffer.extend(update.times, spherical)
-        try:
+        with contextlib.suppress(RuntimeError):  # the window is gone; the file is still written
             self.status.emit(update.status)
-        except RuntimeError:  # the window is gone; the recorder keeps writing until stopped
-            pass
 
     def capture_keypoint(self, name: str, arm: int) -> np.ndarray:
         """Take a keypoint at ``arm``'s end effector now (raises GeometryError if refused)."""

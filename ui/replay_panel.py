@@ -191,6 +191,7 @@ class ReplayPanel(QtWidgets.QWidget):
     def set_runner(self, runner: ReplayRunner | None) -> None:
         self.runner = runner
         self.preview = None
+        self.plots.clear()
         self.from_slider.setEnabled(runner is not None and runner.can_set_posture)
         self.apply_psi.setEnabled(self.from_slider.isEnabled())
         self.psi.setEnabled(self.from_slider.isEnabled())
@@ -201,10 +202,15 @@ class ReplayPanel(QtWidgets.QWidget):
         self.preview_button.setEnabled(ready and not self.running)
         self.run_button.setEnabled(ready and not self.running)
         self.stop_button.setEnabled(self.running)
-        for widget in (self.dual, self.single, self.speed, self.from_keypoints):
+        for widget in (self.dual, self.single, self.speed):
             widget.setEnabled(not self.running)
         if self.runner is not None:
-            self.posture.setText(self.runner.posture_text())
+            has_keypoints = self.runner.has_keypoints
+            self.from_keypoints.setEnabled(has_keypoints and not self.running)
+            if not has_keypoints and self.from_slider.isEnabled():
+                self.from_slider.setChecked(True)
+            if self.preview is None:
+                self.posture.setText(self.runner.posture_text())
             reason = self.runner.not_ready_reason()
             if reason or self.preview is None:
                 self.plan_text.setText(reason or "Preview the path to check its plan.")
@@ -235,7 +241,7 @@ class ReplayPanel(QtWidgets.QWidget):
         self.plots.show_panels(preview_panels(preview.path, preview.demonstrations, measured))
         lines = [*preview.path.warnings, *preview.plan_lines]
         self.plan_text.setText("\n".join(lines))
-        self.posture.setText(f"posture ψ = {preview.path.psi * DEG:.1f}°")
+        self.posture.setText(f"previewed for ψ = {preview.path.psi * DEG:.1f}° ({preview.source})")
 
     @QtCore.Slot()
     def run(self) -> None:
@@ -280,13 +286,18 @@ class ReplayPanel(QtWidgets.QWidget):
             "not measured" if trial.effectiveness is None else as_percent(trial.effectiveness)
         )
         speeds = ", ".join(
-            f"arm {a + 1} {s:.3f} m/s" for a, s in zip(trial.replay.arms, trial.replay.peak_speed)
+            f"arm {a + 1} {s:.3f} m/s"
+            for a, s in zip(trial.replay.arms, trial.replay.peak_speed, strict=True)
         )
         lines = [f"measured peak speed: {speeds}"]
         if trial.fell_off:
             lines.append("the garment fell off the arm")
         if trial.session_id:
             lines.append(f"written into session {trial.session_id}")
+        else:
+            lines.append(
+                "not recorded as a session (the recording loop cannot yet run beside a replay)"
+            )
         self.result_text.setText("\n".join(lines))
         if self.preview is not None and trial.measured_spherical is not None:
             self.show_preview(self.preview, trial.measured_spherical)

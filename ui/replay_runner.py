@@ -38,6 +38,8 @@ class ReplayPreview:
     speed_cap: float
     plan_lines: tuple[str, ...]
     demonstrations: list[Demonstration]
+    source: str = "current keypoints"
+    """Where the posture came from, for people."""
 
 
 @dataclass(frozen=True)
@@ -93,6 +95,10 @@ class ReplayRunner:
         return self.is_twin
 
     @property
+    def has_keypoints(self) -> bool:
+        return self._keypoints() is not None
+
+    @property
     def ready(self) -> bool:
         return not self.not_ready_reason()
 
@@ -108,6 +114,8 @@ class ReplayRunner:
     def posture_text(self) -> str:
         keypoints = self._keypoints()
         if keypoints is None:
+            if self.is_twin:
+                return "no keypoints captured: the twin's subject is used"
             return "no keypoints captured"
         from dresscapture.geometry import elbow_angle
 
@@ -130,6 +138,11 @@ class ReplayRunner:
             raise BackendError(self.not_ready_reason())
         assert self.policy is not None and self.backend is not None
         keypoints = self._posture(use_twin_subject)
+        source = (
+            "current keypoints"
+            if not use_twin_subject and self._keypoints() is not None
+            else "the twin's subject"
+        )
         path = self.policy.generate(*keypoints, single_arm=single_arm)
         arms = (0,) if single_arm else (0, 1)
         try:
@@ -137,7 +150,7 @@ class ReplayRunner:
             lines = tuple(plan.preview.lines())
         except SafetyError as error:  # from the current pose; the run plans again after grasping
             lines = (f"plan from the current pose refused: {error}",)
-        return ReplayPreview(path, keypoints, arms, speed_cap, lines, self.demonstrations)
+        return ReplayPreview(path, keypoints, arms, speed_cap, lines, self.demonstrations, source)
 
     def _plan(self, path: GeneratedPath, keypoints: Keypoints, arms: tuple[int, ...], cap: float):  # type: ignore[no-untyped-def]
         assert self.backend is not None

@@ -212,8 +212,12 @@ class SessionBrowser(QtWidgets.QWidget):
         detail_layout = QtWidgets.QHBoxLayout(detail)
         detail_layout.setContentsMargins(0, 0, 0, 0)
         curves_box = QtWidgets.QVBoxLayout()
+        self.curves_title.setSizePolicy(
+            QtWidgets.QSizePolicy.Policy.Preferred, QtWidgets.QSizePolicy.Policy.Fixed
+        )
         curves_box.addWidget(self.curves_title)
-        curves_box.addWidget(self.curves, 1)
+        curves_box.addWidget(self.curves, 100)
+        curves_box.addStretch(1)  # keeps the title on top while no curves are shown
         detail_layout.addLayout(curves_box, 3)
         detail_layout.addWidget(self.annotation, 1)
         splitter = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical)

@@ -166,10 +166,15 @@ class MeanBandPlots(pg.GraphicsLayoutWidget):
                         angle=0,
                         pen=style.MODEL_COLOR,
                         label=f"shown: {psi_deg:.1f}°",
-                        labelOpts={"position": 0.15, "color": style.MODEL_COLOR},
+                        labelOpts={
+                            "position": 0.92,
+                            "color": style.MODEL_COLOR,
+                            "anchors": [(1, 1), (1, 1)],
+                        },
                     )
                 )
             plot.setXRange(0.5, len(demo_psi_deg) + 0.5, padding=0)
+            plot.getAxis("bottom").setTicks([[(float(i), str(int(i))) for i in index]])
         for i, panel in enumerate(panels):
             plot = self.addPlot(row=i // self.COLUMNS, col=i % self.COLUMNS, title=panel.title)
             plot.setLabel("bottom", panel.x_label)

@@ -1,0 +1,179 @@
+"""Drive the app on the MuJoCo twin through a whole session and save a screenshot of each view.
+
+``scripts/screenshots`` runs this under Xvfb (``QT_QPA_PLATFORM=xcb``), the way an operator
+would see the window::
+
+    $ scripts/screenshots                       # writes docs/screenshots/*.png
+    $ .venv/bin/python -m ui.screenshots --out /tmp/shots --demos 124 139 146
+
+It records the scripted expert's demonstrations at several elbow angles (rebuilding the twin's
+subject for each, as the replay page's ψ slider does), retrains with one click, previews and runs
+a replay, and grabs the record, sessions, training and replay views along the way. Everything
+goes through the window's own widgets; a session store of its own is used (``--store``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from PySide6 import QtWidgets
+
+from ui.app import install_exception_hook, make_application
+from ui.backends import BackendChoice
+from ui.main_window import AppConfig, MainWindow
+
+_log = logging.getLogger(__name__)
+
+
+class Driver:
+    """Runs the event loop until conditions hold, and saves grabs of the window."""
+
+    def __init__(self, app: QtWidgets.QApplication, window: MainWindow, out: Path) -> None:
+        self.app, self.window, self.out = app, window, out
+
+    def pump(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.app.processEvents()
+            time.sleep(0.005)
+
+    def until(self, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
+        end = time.monotonic() + timeout_s
+        while not condition():
+            if time.monotonic() > end:
+                raise SystemExit(f"screenshots: timed out waiting for {what}")
+            if self.window.errors.isVisible():
+                raise SystemExit(
+                    f"screenshots: the app shows an error: {self.window.errors.message}"
+                )
+            self.app.processEvents()
+            time.sleep(0.005)
+
+    def shot(self, name: str) -> Path:
+        self.pump(0.5)
+        path = self.out / f"{name}.png"
+        self.window.grab().save(str(path))
+        print(f"wrote {path}")
+        return path
+
+    def connected(self) -> None:
+        self.until(lambda: self.window.backend is not None, 120, "the twin to connect")
+        self.pump(1.0)
+
+    def record_expert(self, shot: str | None = None) -> None:
+        """Record one expert demonstration; grab the record view halfway through the pull."""
+        window = self.window
+        record = window.record
+        window.tabs.setCurrentWidget(record)
+        record.panel.expert.setChecked(True)
+        record.link.last_result = None
+        record.panel.start_button.click()
+        self.until(lambda: record.link.recording, 60, "the recording to start")
+        if shot:
+
+            def halfway() -> bool:
+                driver = getattr(record.link.recorder, "_driver", None)
+                expert = getattr(driver, "_expert", None)
+                if expert is None or getattr(driver, "phase", "") != "dress":
+                    return False
+                latest = window.backend.read_state() if window.backend else None
+                start = getattr(expert, "_t0", None)
+                return (
+                    latest is not None
+                    and start is not None
+                    and (latest.time - start > 0.55 * expert.duration)
+                )
+
+            self.until(halfway, 600, "the expert's pull")
+            self.shot(shot)
+        self.until(
+            lambda: record.link.last_result is not None and not record.link.recording,
+            600,
+            "the demonstration to end",
+        )
+
+    def posture(self, psi_deg: float) -> None:
+        self.window.set_twin_posture(psi_deg)
+        self.connected()
+
+
+def run(out: Path, store: Path, demos: Sequence[float], replay_psi: float) -> int:
+    out.mkdir(parents=True, exist_ok=True)
+    app = make_application(sys.argv[:1])
+    choice = BackendChoice(kind="sim", psi_deg=replay_psi, realtime=True)
+    window = MainWindow(AppConfig(backend=choice, store=store, operator="screenshots"))
+    install_exception_hook(window)
+    window.resize(1560, 960)
+    window.show()
+    window.start()
+    drive = Driver(app, window, out)
+    try:
+        drive.connected()
+        drive.record_expert(shot="record")
+        for psi in demos:
+            drive.posture(psi)
+            drive.record_expert()
+        drive.posture(replay_psi)
+
+        window.tabs.setCurrentWidget(window.sessions)
+        browser = window.sessions
+        drive.until(lambda: browser.model.rowCount() >= len(demos) + 1, 30, "the listing")
+        last = window.record.link.last_result
+        if last is not None:
+            opened: list[str] = []
+            browser.opened.connect(opened.append)
+            browser.select(last.session_id)
+            drive.until(lambda: bool(opened), 120, "the session's curves")
+        drive.shot("sessions")
+
+        window.tabs.setCurrentWidget(window.training)
+        window.training.held_out.setChecked(True)
+        window.training.start_training()
+        drive.until(lambda: not window.training.training, 600, "training")
+        drive.shot("training")
+        window.training.results.setCurrentIndex(1)
+        drive.shot("training-surfaces")
+        window.training.results.setCurrentIndex(0)
+
+        window.tabs.setCurrentWidget(window.replay)
+        replay = window.replay
+        drive.until(lambda: replay.run_button.isEnabled(), 30, "the replay page")
+        replay.make_preview()
+        drive.shot("replay-preview")
+        replay.run()
+        drive.until(lambda: not replay.running, 600, "the replay")
+        drive.pump(2.0)
+        drive.shot("replay")
+    finally:
+        window.close()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("docs/screenshots"))
+    parser.add_argument("--store", type=Path, help="session store (default: a temporary one)")
+    parser.add_argument(
+        "--demos",
+        type=float,
+        nargs="+",
+        default=[124.0, 129.6, 138.6, 146.0],
+        help="elbow angles of the demonstrations besides the first, degrees",
+    )
+    parser.add_argument("--replay-psi", type=float, default=134.0, help="degrees")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    if args.store is not None:
+        return run(args.out, args.store, args.demos, args.replay_psi)
+    with tempfile.TemporaryDirectory(prefix="dresscapture-shots-") as folder:
+        return run(args.out, Path(folder), args.demos, args.replay_psi)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
