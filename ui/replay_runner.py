@@ -18,7 +18,14 @@ from numpy.typing import NDArray
 
 from dresscapture.errors import BackendError, SafetyError
 from dresscapture.policy import BimanualPolicy, Demonstration, GeneratedPath
-from dresscapture.replay import Replay, ReplayResult, SafetyLimits, Workspace, plan_replay
+from dresscapture.replay import (
+    Replay,
+    ReplayPlan,
+    ReplayResult,
+    SafetyLimits,
+    Workspace,
+    plan_replay,
+)
 from dresscapture.robots.base import Backend, Mode
 from dresscapture.session.store import SessionStore
 
@@ -152,7 +159,9 @@ class ReplayRunner:
             lines = (f"plan from the current pose refused: {error}",)
         return ReplayPreview(path, keypoints, arms, speed_cap, lines, self.demonstrations, source)
 
-    def _plan(self, path: GeneratedPath, keypoints: Keypoints, arms: tuple[int, ...], cap: float):  # type: ignore[no-untyped-def]
+    def _plan(
+        self, path: GeneratedPath, keypoints: Keypoints, arms: tuple[int, ...], cap: float
+    ) -> ReplayPlan:
         assert self.backend is not None
         limits = SafetyLimits(speed_cap=cap, workspace=Workspace.around(np.array(keypoints)))
         return plan_replay(
@@ -180,11 +189,15 @@ class ReplayRunner:
         backend.set_mode(Mode.HOLD)
         report(0.3, "planning")
         plan = self._plan(preview.path, preview.keypoints, preview.arms, preview.speed_cap)
+        replay = Replay(backend, plan)
         with self._lock:
-            self._replay = Replay(backend, plan)
+            self._replay = replay
+            stopped = self._stop.is_set()  # Stop pressed while grasping or planning
         report(0.4, f"replaying ({plan.path.duration:.1f} s planned)")
         try:
-            result = self._replay.run(timeout=60.0 + 30.0 * plan.path.duration)
+            if stopped:
+                raise SafetyError("stopped by the operator before the replay started")
+            result = replay.run(timeout=60.0 + 30.0 * plan.path.duration)
         finally:
             with self._lock:
                 self._replay = None
