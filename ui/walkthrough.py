@@ -1,10 +1,11 @@
-"""Drive the app on the MuJoCo twin through a whole session and save a screenshot of each view.
+"""Drive the app on the MuJoCo twin through a whole session, saving a screenshot of each view.
 
 ``scripts/screenshots`` runs this under Xvfb (``QT_QPA_PLATFORM=xcb``), the way an operator
-would see the window::
+would see the window; ``scripts/run`` runs it with the offscreen platform when there is no
+display — the app's own loop, headless::
 
     $ scripts/screenshots                       # writes docs/screenshots/*.png
-    $ .venv/bin/python -m ui.screenshots --out /tmp/shots --demos 124 139 146
+    $ .venv/bin/python -m ui.walkthrough --out /tmp/shots --demos 124 139 146
 
 It records the scripted expert's demonstrations at several elbow angles (rebuilding the twin's
 subject for each, as the replay page's ψ slider does), retrains with one click, previews and runs
@@ -150,6 +151,11 @@ def run(out: Path, store: Path, demos: Sequence[float], replay_psi: float) -> in
         drive.until(lambda: not replay.running, 600, "the replay")
         drive.pump(2.0)
         drive.shot("replay")
+        trial = replay.trial
+        if trial is not None:
+            print(f"replay: {trial.replay.reason.value} — {trial.replay.message}")
+            print(f"dressing effectiveness: {replay.effectiveness.text()}")
+        print(window.training.summary.text())
     finally:
         window.close()
     return 0
