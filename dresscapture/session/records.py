@@ -1,0 +1,332 @@
+"""Value types a session holds: the trial description, keypoints, events and the end status.
+
+Each type converts to and from the flat ``str -> str`` dictionaries of MCAP metadata records
+(numbers as decimal text, vectors as JSON lists), so Foxglove's metadata view shows them as they
+are. Lengths in metres, angles in radians, times in seconds.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dresscapture.errors import SessionError
+from dresscapture.geometry import DressingFrame
+
+FloatArray = NDArray[np.float64]
+
+KEYPOINT_NAMES = ("wrist", "elbow", "shoulder")
+GarmentKind = Literal["tight", "loose"]
+KeypointMethod = Literal["end_effector", "scripted", "typed"]
+
+
+class EventKind(enum.Enum):
+    """Kinds of the ``/events`` channel (the string values are the file format)."""
+
+    START = "start"
+    STOP = "stop"
+    KEYPOINT_CAPTURED = "keypoint_captured"
+    KEYPOINTS_SET = "keypoints_set"
+    KEYPOINTS_REJECTED = "keypoints_rejected"
+    DEMONSTRATION_START = "demonstration_start"
+    DEMONSTRATION_END = "demonstration_end"
+    STOP_BUTTON = "stop_button"
+    DISCARD = "discard"
+    PATH_STARTED = "path_started"
+    BACKEND_ERROR = "backend_error"
+    WRITE_ERROR = "write_error"
+    NOTE = "note"
+
+
+class EndReason(enum.Enum):
+    """How a recording ended (``dresscapture.recording`` metadata, key ``ended``)."""
+
+    COMPLETED = "completed"
+    """The requested duration elapsed or the driver finished."""
+    STOPPED = "stopped"
+    """Stopped by the operator (stop button, Ctrl-C, the app)."""
+    BACKEND_ERROR = "backend_error"
+    """The robot reported an error; the recording was closed at once."""
+    DISK_FULL = "disk_full"
+    """The disk filled up; the file holds everything up to the last complete chunk."""
+    WRITE_ERROR = "write_error"
+    """Another write error; the file holds everything up to the last complete chunk."""
+    INTERRUPTED = "interrupted"
+    """No end record: the writer was killed or lost power (seen in recovered files)."""
+
+    @property
+    def abnormal(self) -> bool:
+        """True for endings that leave a partial demonstration."""
+        return self not in (EndReason.COMPLETED, EndReason.STOPPED)
+
+
+def _finite(value: float, name: str, low: float, high: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and low <= value <= high):
+        raise ValueError(f"{name} must be a finite number in [{low}, {high}], got {value}")
+    return value
+
+
+def _optional(value: float | None, name: str, low: float, high: float) -> float | None:
+    return None if value is None else _finite(value, name, low, high)
+
+
+def _num(value: float | None) -> str:
+    return "" if value is None else repr(float(value))
+
+
+def _opt_float(data: Mapping[str, str], key: str) -> float | None:
+    text = data.get(key, "")
+    return float(text) if text else None
+
+
+@dataclass(frozen=True)
+class Garment:
+    """The garment of a trial."""
+
+    kind: GarmentKind
+    """``"tight"`` or ``"loose"`` (the paper's two garments)."""
+    armscye_circumference: float
+    """Circumference of the armscye (arm hole), m."""
+    name: str = ""
+    """Free label, e.g. the garment's size or model."""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("tight", "loose"):
+            raise ValueError(f"garment kind must be 'tight' or 'loose', got {self.kind!r}")
+        object.__setattr__(
+            self,
+            "armscye_circumference",
+            _finite(self.armscye_circumference, "armscye circumference (m)", 0.05, 2.0),
+        )
+
+
+@dataclass(frozen=True)
+class Subject:
+    """The person (or mannequin) whose arm is dressed; lengths in metres, all optional."""
+
+    id: str = ""
+    """Pseudonymous subject id (never a name)."""
+    forearm_length: float | None = None
+    upper_arm_length: float | None = None
+    upper_arm_circumference: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("forearm_length", "upper_arm_length", "upper_arm_circumference"):
+            object.__setattr__(self, name, _optional(getattr(self, name), name, 0.01, 2.0))
+
+
+@dataclass(frozen=True)
+class TrialInfo:
+    """What is known of a trial before it is recorded (``dresscapture.trial`` metadata)."""
+
+    garment: Garment
+    subject: Subject = field(default_factory=Subject)
+    operator: str = ""
+    kind: Literal["demonstration", "replay"] = "demonstration"
+    notes: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("demonstration", "replay"):
+            raise ValueError(f"trial kind must be 'demonstration' or 'replay', got {self.kind!r}")
+
+    def to_metadata(self) -> dict[str, str]:
+        return {
+            "kind": self.kind,
+            "garment_kind": self.garment.kind,
+            "garment_name": self.garment.name,
+            "armscye_circumference_m": _num(self.garment.armscye_circumference),
+            "subject_id": self.subject.id,
+            "subject_forearm_length_m": _num(self.subject.forearm_length),
+            "subject_upper_arm_length_m": _num(self.subject.upper_arm_length),
+            "subject_upper_arm_circumference_m": _num(self.subject.upper_arm_circumference),
+            "operator": self.operator,
+            "notes": self.notes,
+        }
+
+    @classmethod
+    def from_metadata(cls, data: Mapping[str, str]) -> TrialInfo:
+        try:
+            garment = Garment(
+                kind=data["garment_kind"],  # type: ignore[arg-type]
+                armscye_circumference=float(data["armscye_circumference_m"]),
+                name=data.get("garment_name", ""),
+            )
+            subject = Subject(
+                id=data.get("subject_id", ""),
+                forearm_length=_opt_float(data, "subject_forearm_length_m"),
+                upper_arm_length=_opt_float(data, "subject_upper_arm_length_m"),
+                upper_arm_circumference=_opt_float(data, "subject_upper_arm_circumference_m"),
+            )
+            return cls(
+                garment=garment,
+                subject=subject,
+                operator=data.get("operator", ""),
+                kind=data.get("kind", "demonstration"),  # type: ignore[arg-type]
+                notes=data.get("notes", ""),
+            )
+        except (KeyError, ValueError) as error:
+            raise SessionError(f"the trial metadata record is invalid ({error})") from error
+
+
+def _point(value: ArrayLike, name: str) -> FloatArray:
+    point = np.asarray(value, dtype=np.float64)
+    if point.shape != (3,) or not np.all(np.isfinite(point)):
+        raise ValueError(f"{name} must be a finite point of shape (3,), got {np.shape(value)}")
+    point.setflags(write=False)
+    return point
+
+
+@dataclass(frozen=True)
+class Keypoint:
+    """One arm keypoint and how it was captured."""
+
+    name: str
+    """``"wrist"``, ``"elbow"`` or ``"shoulder"``."""
+    position: FloatArray
+    """World position, m, shape (3,)."""
+    method: KeypointMethod
+    """``end_effector`` (touched by an arm), ``scripted`` (the twin knows it) or ``typed``."""
+    arm: int | None = None
+    """The arm whose end effector touched it."""
+    tool_offset: FloatArray = field(default_factory=lambda: np.zeros(3))
+    """Offset of the touching point in the end-effector frame, m, shape (3,)."""
+    time: float = 0.0
+    """Backend clock when it was confirmed, s."""
+
+    def __post_init__(self) -> None:
+        if self.name not in KEYPOINT_NAMES:
+            raise ValueError(f"keypoint name must be one of {KEYPOINT_NAMES}, got {self.name!r}")
+        if self.method not in ("end_effector", "scripted", "typed"):
+            raise ValueError(f"unknown keypoint capture method {self.method!r}")
+        object.__setattr__(self, "position", _point(self.position, f"{self.name} position"))
+        object.__setattr__(self, "tool_offset", _point(self.tool_offset, "tool offset"))
+
+
+@dataclass(frozen=True)
+class KeypointSet:
+    """Wrist, elbow and shoulder of one arm posture, with its dressing frame.
+
+    Construction builds the frame, so a degenerate set (NaN, coincident, straight arm) raises
+    :class:`~dresscapture.errors.GeometryError` and is never stored.
+    """
+
+    wrist: Keypoint
+    elbow: Keypoint
+    shoulder: Keypoint
+    frame: DressingFrame = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        for name in KEYPOINT_NAMES:
+            if getattr(self, name).name != name:
+                raise ValueError(f"the {name} slot holds the {getattr(self, name).name} keypoint")
+        frame = DressingFrame.from_keypoints(
+            self.wrist.position, self.elbow.position, self.shoulder.position
+        )
+        object.__setattr__(self, "frame", frame)
+
+    @property
+    def psi(self) -> float:
+        """Elbow angle, radians."""
+        return self.frame.psi
+
+    @classmethod
+    def from_points(
+        cls, wrist: ArrayLike, elbow: ArrayLike, shoulder: ArrayLike, method: KeypointMethod
+    ) -> KeypointSet:
+        """A set from three world points captured the same way (``scripted`` or ``typed``)."""
+        points = dict(zip(KEYPOINT_NAMES, (wrist, elbow, shoulder), strict=True))
+        kps = {
+            n: Keypoint(name=n, position=np.asarray(p, dtype=np.float64), method=method)
+            for n, p in points.items()
+        }
+        return cls(**kps)
+
+    def to_metadata(self) -> dict[str, str]:
+        data = {"psi_rad": repr(self.psi), "psi_deg": f"{np.rad2deg(self.psi):.3f}"}
+        for name in KEYPOINT_NAMES:
+            kp: Keypoint = getattr(self, name)
+            data[f"{name}_m"] = json.dumps(kp.position.tolist())
+            data[f"{name}_method"] = kp.method
+            data[f"{name}_arm"] = "" if kp.arm is None else str(kp.arm)
+            data[f"{name}_tool_offset_m"] = json.dumps(kp.tool_offset.tolist())
+            data[f"{name}_time_s"] = repr(kp.time)
+        return data
+
+    @classmethod
+    def from_metadata(cls, data: Mapping[str, str]) -> KeypointSet:
+        try:
+            kps = {}
+            for name in KEYPOINT_NAMES:
+                arm = data.get(f"{name}_arm", "")
+                kps[name] = Keypoint(
+                    name=name,
+                    position=json.loads(data[f"{name}_m"]),
+                    method=data[f"{name}_method"],  # type: ignore[arg-type]
+                    arm=int(arm) if arm else None,
+                    tool_offset=json.loads(data.get(f"{name}_tool_offset_m", "[0, 0, 0]")),
+                    time=float(data.get(f"{name}_time_s", "0")),
+                )
+            return cls(**kps)
+        except (KeyError, ValueError, TypeError) as error:
+            raise SessionError(f"the keypoints metadata record is invalid ({error})") from error
+
+
+@dataclass(frozen=True)
+class RecordingStats:
+    """How a recording went (``dresscapture.recording`` metadata, written at the end)."""
+
+    ended: EndReason
+    message: str
+    samples: int
+    """Control cycles written (each holds both arms)."""
+    dropped_queue: int
+    """Cycles lost because the writer's queue was full."""
+    missing_cycles: int
+    """Cycles the backend never delivered (gaps in ``seq``)."""
+    max_gap: float
+    """Largest backend-time step between consecutive written samples, s."""
+    duration: float
+    """Backend time from the first to the last sample, s."""
+    writer_cpu: float
+    """CPU time the writer thread used, s."""
+
+    @property
+    def dropped(self) -> int:
+        """All cycles missing from the file, for whatever reason."""
+        return self.dropped_queue + self.missing_cycles
+
+    def to_metadata(self) -> dict[str, str]:
+        return {
+            "ended": self.ended.value,
+            "message": self.message,
+            "samples": str(self.samples),
+            "dropped_queue": str(self.dropped_queue),
+            "missing_cycles": str(self.missing_cycles),
+            "max_gap_s": repr(self.max_gap),
+            "duration_s": repr(self.duration),
+            "writer_cpu_s": repr(self.writer_cpu),
+        }
+
+    @classmethod
+    def from_metadata(cls, data: Mapping[str, str]) -> RecordingStats:
+        try:
+            return cls(
+                ended=EndReason(data["ended"]),
+                message=data.get("message", ""),
+                samples=int(data["samples"]),
+                dropped_queue=int(data["dropped_queue"]),
+                missing_cycles=int(data["missing_cycles"]),
+                max_gap=float(data["max_gap_s"]),
+                duration=float(data["duration_s"]),
+                writer_cpu=float(data.get("writer_cpu_s", "0")),
+            )
+        except (KeyError, ValueError) as error:
+            raise SessionError(f"the recording metadata record is invalid ({error})") from error

@@ -1,0 +1,275 @@
+"""Rebuilding a session file whose writer died, or that was cut or damaged.
+
+mcap's seeking reader refuses a file without footer outright; reading the records in order
+instead gets every complete chunk back. :func:`recover_session` does that and writes a new, valid
+and indexed MCAP file: every complete chunk whose CRC holds, every metadata record, and a
+``dresscapture.recovery`` record saying what happened. A damaged chunk is skipped and counted;
+reading stops at the first record that cannot be framed (a cut file ends there). Nothing is
+skipped silently: the :class:`RecoveryReport` says what was salvaged and what was lost.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import struct
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+from mcap.exceptions import McapError
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    Header,
+    Message,
+    Metadata,
+    Schema,
+)
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
+
+from dresscapture.errors import SessionError
+from dresscapture.session.reader import BrokenSessionError
+from dresscapture.session.writer import META_RECOVERY
+
+_DAMAGE = (McapError, CRCValidationError, struct.error, ValueError, UnicodeDecodeError, EOFError)
+
+
+@dataclass(frozen=True)
+class RecoveryReport:
+    """What :func:`recover_session` salvaged."""
+
+    source: Path
+    output: Path
+    chunks: int
+    """Complete chunks copied."""
+    damaged_chunks: int
+    """Chunks skipped because their CRC or compression was broken."""
+    messages: int
+    metadata: int
+    stopped_at: int
+    """Byte offset where reading ended (the file size when it was read to the end)."""
+    size: int
+    complete: bool
+    """True when the source was a whole file (footer and magic present): nothing was lost."""
+    problem: str
+    """Why reading stopped early, or ``""``."""
+    first_time_ns: int | None
+    last_time_ns: int | None
+
+    @property
+    def corrupt(self) -> bool:
+        """True when data was damaged, not merely cut off."""
+        return self.damaged_chunks > 0 or (not self.complete and "truncated" not in self.problem)
+
+    def summary_line(self) -> str:
+        span = ""
+        if self.first_time_ns is not None and self.last_time_ns is not None:
+            span = f", {(self.last_time_ns - self.first_time_ns) / 1e9:.3f} s of messages"
+        state = (
+            "complete file"
+            if self.complete
+            else f"stopped at byte {self.stopped_at} of {self.size}"
+        )
+        damaged = f", {self.damaged_chunks} damaged chunk(s) skipped" if self.damaged_chunks else ""
+        problem = f" ({self.problem})" if self.problem else ""
+        return (
+            f"{self.source.name} -> {self.output.name}: {self.chunks} chunks, {self.messages} "
+            f"messages{span}{damaged}; {state}{problem}"
+        )
+
+
+class _Copier:
+    """Copies records into a new MCAP writer, mapping schema and channel ids."""
+
+    def __init__(self, writer: Writer) -> None:
+        self.writer = writer
+        self.schemas: dict[int, int] = {}
+        self.channels: dict[int, int] = {}
+        self.pending_channels: dict[int, Channel] = {}
+        self.messages = 0
+        self.first: int | None = None
+        self.last: int | None = None
+
+    def schema(self, schema: Schema) -> None:
+        if schema.id not in self.schemas:
+            self.schemas[schema.id] = self.writer.register_schema(
+                schema.name, schema.encoding, schema.data
+            )
+
+    def channel(self, channel: Channel) -> None:
+        if channel.id in self.channels:
+            return
+        schema_id = 0
+        if channel.schema_id != 0:
+            if channel.schema_id not in self.schemas:
+                self.pending_channels[channel.id] = channel
+                return
+            schema_id = self.schemas[channel.schema_id]
+        self.channels[channel.id] = self.writer.register_channel(
+            channel.topic, channel.message_encoding, schema_id, dict(channel.metadata)
+        )
+
+    def message(self, message: Message) -> bool:
+        if message.channel_id not in self.channels:
+            pending = self.pending_channels.pop(message.channel_id, None)
+            if pending is not None:
+                self.channel(pending)
+            if message.channel_id not in self.channels:
+                return False
+        self.writer.add_message(
+            self.channels[message.channel_id],
+            message.log_time,
+            message.data,
+            message.publish_time,
+            message.sequence,
+        )
+        self.messages += 1
+        self.first = message.log_time if self.first is None else min(self.first, message.log_time)
+        self.last = message.log_time if self.last is None else max(self.last, message.log_time)
+        return True
+
+
+def _salvage(stream: IO[bytes], size: int, copier: _Copier) -> tuple[int, int, int, int, bool, str]:
+    """Copy every readable record; returns (chunks, damaged, metadata, offset, complete, why)."""
+    chunks = damaged = metadata = 0
+    good_offset = 0
+    complete = False
+    problem = ""
+    reader = StreamReader(stream, emit_chunks=True, record_size_limit=size)
+    records = reader.records
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            complete = True
+            good_offset = size
+            break
+        except _DAMAGE as error:
+            at_end = stream.tell() >= size or "EndOfFile" in type(error).__name__
+            problem = (
+                f"truncated: the last record is incomplete ({type(error).__name__})"
+                if at_end
+                else f"unreadable record after byte {good_offset}: {error or type(error).__name__}"
+            )
+            break
+        good_offset = stream.tell()
+        if isinstance(record, Chunk):
+            try:
+                inner = breakup_chunk(record, validate_crc=True)
+            except _DAMAGE:
+                damaged += 1
+                continue
+            chunks += 1
+            for item in inner:
+                if isinstance(item, Schema):
+                    copier.schema(item)
+                elif isinstance(item, Channel):
+                    copier.channel(item)
+                elif isinstance(item, Message):
+                    copier.message(item)
+        elif isinstance(record, Schema):
+            copier.schema(record)
+        elif isinstance(record, Channel):
+            copier.channel(record)
+        elif isinstance(record, Message):
+            copier.message(record)
+        elif isinstance(record, Metadata):
+            copier.writer.add_metadata(record.name, dict(record.metadata))
+            metadata += 1
+        elif isinstance(record, Attachment):
+            copier.writer.add_attachment(
+                record.create_time, record.log_time, record.name, record.media_type, record.data
+            )
+    return chunks, damaged, metadata, good_offset, complete, problem
+
+
+def recover_session(
+    source: str | os.PathLike[str], output: str | os.PathLike[str]
+) -> RecoveryReport:
+    """Write every complete chunk of ``source`` into a new valid MCAP file ``output``.
+
+    Raises
+    ------
+    SessionError
+        If ``output`` exists or is ``source``, or the files cannot be read or written.
+    BrokenSessionError
+        If ``source`` is empty or not an MCAP file (nothing can be recovered).
+    """
+    source, output = Path(source), Path(output)
+    if output.exists():
+        raise SessionError(f"{output} exists; recover into a new file (--out another name)")
+    try:
+        stream = open(source, "rb")  # noqa: SIM115 - closed by the with-block just below
+    except OSError as error:
+        raise SessionError(f"cannot read {source}: {error}") from error
+    with stream:
+        size = os.fstat(stream.fileno()).st_size
+        if size == 0:
+            raise BrokenSessionError(source, "empty", "is empty (0 bytes): nothing to recover")
+        if stream.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
+            raise BrokenSessionError(
+                source, "not_mcap", "is not an MCAP file (no MCAP magic): nothing to recover"
+            )
+        stream.seek(0)
+        output.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{output.name}.", suffix=".tmp", dir=output.parent)
+        tmp = Path(tmp_name)
+        try:
+            with os.fdopen(fd, "wb") as out:
+                writer = Writer(out, compression=CompressionType.ZSTD)
+                writer.start(profile="", library=_library(stream))
+                copier = _Copier(writer)
+                chunks, damaged, metadata, offset, complete, problem = _salvage(
+                    stream, size, copier
+                )
+                writer.add_metadata(
+                    META_RECOVERY,
+                    {
+                        "source": source.name,
+                        "recovered_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+                        "complete": str(complete).lower(),
+                        "chunks": str(chunks),
+                        "damaged_chunks": str(damaged),
+                        "messages": str(copier.messages),
+                        "stopped_at_byte": str(offset),
+                        "source_size": str(size),
+                        "problem": problem,
+                    },
+                )
+                writer.finish()
+                out.flush()
+                os.fsync(out.fileno())
+            os.replace(tmp, output)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+    return RecoveryReport(
+        source=source,
+        output=output,
+        chunks=chunks,
+        damaged_chunks=damaged,
+        messages=copier.messages,
+        metadata=metadata,
+        stopped_at=offset,
+        size=size,
+        complete=complete,
+        problem=problem,
+        first_time_ns=copier.first,
+        last_time_ns=copier.last,
+    )
+
+
+def _library(stream: IO[bytes]) -> str:
+    """The source's header library, marked as recovered."""
+    try:
+        header = next(StreamReader(stream).records)
+        library = header.library if isinstance(header, Header) else ""
+    except _DAMAGE:
+        library = ""
+    finally:
+        stream.seek(0)
+    return f"{library} (recovered by dresscapture)".strip()
