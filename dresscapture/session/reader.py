@@ -160,9 +160,7 @@ def _check_channels(
             )
 
 
-def _summary_from(
-    path: Path, metadata: Mapping[str, Mapping[str, str]], counts: Mapping[str, int]
-) -> SessionSummary:
+def _check_session(path: Path, metadata: Mapping[str, Mapping[str, str]]) -> None:
     session = metadata.get(META_SESSION)
     if session is None:
         raise BrokenSessionError(
@@ -171,14 +169,26 @@ def _summary_from(
             f"is an MCAP file but not a dresscapture session (no '{META_SESSION}' metadata record)",
         )
     try:
+        version = int(session.get("format_version", ""))
+    except ValueError as error:
+        raise BrokenSessionError(
+            path, "corrupt", f"has an invalid format version ({error}); it cannot be used"
+        ) from error
+    if version > sc.FORMAT_VERSION:
+        raise BrokenSessionError(
+            path,
+            "newer_format",
+            f"uses session format {version}, newer than this dresscapture reads "
+            f"({sc.FORMAT_VERSION}); upgrade dresscapture",
+        )
+
+
+def _summary_from(
+    path: Path, metadata: Mapping[str, Mapping[str, str]], counts: Mapping[str, int]
+) -> SessionSummary:
+    session = metadata[META_SESSION]
+    try:
         version = int(session["format_version"])
-        if version > sc.FORMAT_VERSION:
-            raise BrokenSessionError(
-                path,
-                "newer_format",
-                f"uses session format {version}, newer than this dresscapture reads "
-                f"({sc.FORMAT_VERSION}); upgrade dresscapture",
-            )
         keypoints = metadata.get(META_KEYPOINTS)
         recording = metadata.get(META_RECORDING)
         return SessionSummary(
@@ -194,8 +204,6 @@ def _summary_from(
             message_counts=dict(counts),
             recovery=metadata.get(META_RECOVERY),
         )
-    except BrokenSessionError:
-        raise
     except (DresscaptureError, KeyError, ValueError) as error:
         raise BrokenSessionError(
             path, "corrupt", f"has invalid session metadata ({error}); it cannot be used"
@@ -220,8 +228,9 @@ def read_summary(path: str | os.PathLike[str]) -> SessionSummary:
             summary = reader.get_summary()
             if summary is None:  # closed after a write error: a footer without a summary
                 return _summary_by_scan(path, stream)
-            _check_channels(path, summary.channels, summary.schemas)
             metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+            _check_session(path, metadata)
+            _check_channels(path, summary.channels, summary.schemas)
             stats = summary.statistics
             per_channel = stats.channel_message_counts if stats else {}
             counts = {
@@ -253,6 +262,7 @@ def _summary_by_scan(path: Path, stream: IO[bytes]) -> SessionSummary:
             channels[record.id] = record
         elif isinstance(record, Schema):
             schemas[record.id] = record
+    _check_session(path, metadata)
     _check_channels(path, channels, schemas)
     topic_counts = {channels[c].topic: n for c, n in counts.items() if c in channels}
     return _summary_from(path, metadata, topic_counts)

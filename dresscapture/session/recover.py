@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+import zstandard
 from mcap.exceptions import McapError
 from mcap.records import (
     Attachment,
@@ -35,7 +36,15 @@ from dresscapture.errors import SessionError
 from dresscapture.session.reader import BrokenSessionError
 from dresscapture.session.writer import META_RECOVERY
 
-_DAMAGE = (McapError, CRCValidationError, struct.error, ValueError, UnicodeDecodeError, EOFError)
+_DAMAGE = (
+    McapError,
+    CRCValidationError,
+    zstandard.ZstdError,
+    struct.error,
+    ValueError,
+    UnicodeDecodeError,
+    EOFError,
+)
 
 
 @dataclass(frozen=True)

@@ -204,7 +204,16 @@ class SessionWriter:
         self.config = config or WriterConfig()
         self.origin = origin
         self._backend = backend
-        self._sink = _FileSink(self.path)
+        try:
+            self._sink = _FileSink(self.path)
+        except FileExistsError as error:
+            raise SessionWriteError(
+                f"{self.path} already exists; a session file is never overwritten"
+            ) from error
+        except OSError as error:
+            raise SessionWriteError(
+                f"cannot create {self.path} ({error.strerror}); check the store folder"
+            ) from error
         self._closed = False
         self.error: SessionWriteError | None = None
         self.samples = 0

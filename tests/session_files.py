@@ -1,0 +1,136 @@
+"""Helpers for the session tests: real session files written through the real writer.
+
+States are the protocol's own value types, built from seeded arrays, so files are written in a
+tight loop without waiting for a 1 kHz clock (the recorder tests cover the real-time path).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dresscapture.robots.base import ArmInfo, ArmState, BackendInfo, RobotState
+from dresscapture.robots.synthetic_driver import synthetic_posture
+from dresscapture.session.records import (
+    EndReason,
+    EventKind,
+    Garment,
+    KeypointSet,
+    RecordingStats,
+    Subject,
+    TrialInfo,
+)
+from dresscapture.session.writer import ClockOrigin, SessionWriter, WriterConfig
+
+
+def _base(y: float) -> np.ndarray:
+    pose = np.eye(4)
+    pose[1, 3] = y
+    return pose
+
+
+BACKEND = BackendInfo(
+    kind="real",
+    control_rate_hz=1000.0,
+    arms=(
+        ArmInfo("left", np.eye(4), serial="295341-1325480", version="5.7.2"),
+        ArmInfo("right", _base(0.9), serial="295341-1325481", version="5.7.2"),
+    ),
+    library="franky 1.0.0",
+    extra={"host0": "172.16.0.2"},
+)
+
+
+def make_states(n: int, seed: int = 0, start_seq: int = 0) -> list[RobotState]:
+    """``n`` consecutive control cycles of two arms moving smoothly (seeded)."""
+    rng = np.random.default_rng(seed)
+    states = []
+    phase = rng.uniform(0, 2 * np.pi, size=(2, 7))
+    for k in range(n):
+        seq = start_seq + k
+        t = seq / 1000.0
+        arms = []
+        for a in range(2):
+            q = np.sin(t + phase[a])
+            angle = 0.3 * np.sin(t + a)
+            pose = np.eye(4)
+            pose[:3, :3] = [
+                [np.cos(angle), -np.sin(angle), 0],
+                [np.sin(angle), np.cos(angle), 0],
+                [0, 0, 1],
+            ]
+            pose[:3, 3] = [0.4 + 0.1 * np.sin(t), (-0.3 if a == 0 else 0.3) + 0.05 * t, 0.4]
+            arms.append(
+                ArmState(
+                    q=q,
+                    dq=np.cos(t + phase[a]),
+                    tau=rng.normal(size=7),
+                    ee_pose=pose,
+                    gripper_width=0.04 + 0.001 * a,
+                )
+            )
+        states.append(RobotState(seq=seq, time=t, arms=tuple(arms)))
+    return states
+
+
+def trial(garment: str = "tight", operator: str = "ana") -> TrialInfo:
+    return TrialInfo(
+        garment=Garment(kind=garment, armscye_circumference=0.31, name="M"),  # type: ignore[arg-type]
+        subject=Subject(id="S07", forearm_length=0.26, upper_arm_length=0.3),
+        operator=operator,
+    )
+
+
+def keypoints(seed: int = 0) -> KeypointSet:
+    return KeypointSet.from_points(*synthetic_posture(seed), method="typed")
+
+
+def write_session(
+    path: Path,
+    n: int = 500,
+    *,
+    seed: int = 0,
+    garment: str = "tight",
+    with_keypoints: bool = True,
+    ended: EndReason = EndReason.COMPLETED,
+    flush_every: int = 25,
+    config: WriterConfig | None = None,
+    session_id: str | None = None,
+    created_ns: int | None = None,
+) -> list[RobotState]:
+    """Write a closed session file of ``n`` cycles; returns the states written."""
+    states = make_states(n, seed)
+    writer = SessionWriter(
+        path,
+        session_id=session_id or path.stem,
+        trial=trial(garment),
+        backend=BACKEND,
+        origin=ClockOrigin(backend_time=0.0, unix_ns=created_ns or time.time_ns()),
+        config=config,
+    )
+    writer.write_event(0.0, EventKind.START, "recording")
+    for k, state in enumerate(states):
+        writer.write_state(state)
+        if with_keypoints and k == n // 5:
+            writer.write_keypoints(keypoints(seed), state.time)
+            writer.write_event(state.time, EventKind.KEYPOINTS_SET)
+        if k == n // 2:
+            writer.write_event(state.time, EventKind.DEMONSTRATION_START)
+        if (k + 1) % flush_every == 0:
+            writer.flush()
+    writer.write_event(states[-1].time, EventKind.STOP)
+    writer.close(
+        RecordingStats(
+            ended=ended,
+            message="",
+            samples=n,
+            dropped_queue=0,
+            missing_cycles=0,
+            max_gap=writer.max_gap,
+            duration=states[-1].time - states[0].time,
+            writer_cpu=0.0,
+        )
+    )
+    return states

@@ -1,0 +1,251 @@
+"""The recording loop against the synthetic 1 kHz backend, with real files on disk."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from dresscapture.capture import CaptureConfig, Recorder
+from dresscapture.errors import GeometryError
+from dresscapture.robots.base import Mode
+from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
+from dresscapture.robots.synthetic_driver import SyntheticDresser
+from dresscapture.session.live import CaptureState, LiveUpdate
+from dresscapture.session.reader import read_session, read_summary
+from dresscapture.session.records import EndReason, EventKind, Garment, TrialInfo
+from dresscapture.session.store import SessionStore
+from dresscapture.session.writer import WriterConfig
+
+TRIAL = TrialInfo(garment=Garment(kind="tight", armscye_circumference=0.3), operator="test")
+
+
+def _record(store, seconds, *, backend_config=None, config=None, driver=None, observer=None):
+    with SyntheticBackend(backend_config) as robot:
+        robot.set_mode(Mode.GUIDING)
+        recorder = Recorder(robot, store, trial=TRIAL, driver=driver, config=config)
+        if observer is not None:
+            recorder.add_observer(observer)
+        with recorder:
+            recorder.wait(timeout=seconds)
+    return recorder.result
+
+
+def _seq_gaps(path):
+    seq = read_session(path).arms[0].seq
+    return int(np.sum(np.diff(seq) - 1)), seq
+
+
+def test_thirty_seconds_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
+    store = SessionStore(tmp_path)
+    dresser = SyntheticDresser.for_seed(4, demo_duration=26.0)
+    updates: list[LiveUpdate] = []
+    result = _record(store, 30.0, driver=dresser, observer=updates.append)
+    stats = result.stats
+    with capsys.disabled():
+        print(f"\n[capture] {result.summary_line()}")
+    assert stats.ended is EndReason.COMPLETED
+    assert stats.dropped_queue == 0 and stats.missing_cycles == 0
+    assert stats.samples >= 29_900
+    assert stats.max_gap == pytest.approx(0.001, abs=1e-9)
+    session = read_session(result.path)
+    gaps, seq = _seq_gaps(result.path)
+    assert gaps == 0 and seq.size == stats.samples
+    keypoints = session.summary.keypoints
+    assert keypoints is not None and keypoints.psi == pytest.approx(dresser.frame.psi, abs=1e-3)
+    for name in ("wrist", "elbow", "shoulder"):
+        assert getattr(keypoints, name).method == "end_effector"
+        np.testing.assert_allclose(
+            getattr(keypoints, name).position, getattr(dresser.frame, name), atol=1e-3
+        )
+    kinds = [e.kind for e in session.events]
+    assert kinds[0] == "start" and kinds[-1] == "stop"
+    assert kinds.count("keypoint_captured") == 3 and "demonstration_start" in kinds
+    assert session.summary.message_counts["/capture/status"] >= 29
+    # The live feed saw every sample, and phi falls from the wrist side once dressing starts.
+    assert sum(len(u.times) for u in updates) == stats.samples
+    assert updates[-1].status.state is CaptureState.ENDED
+    demo_start = session.event_times(EventKind.DEMONSTRATION_START)[0]
+    phi = np.concatenate(
+        [u.spherical[:, 0, 2] for u in updates if u.spherical is not None and len(u.times)]
+    )
+    times = np.concatenate([u.times for u in updates if u.spherical is not None and len(u.times)])
+    during = phi[times > demo_start + 0.1]
+    assert during[0] == pytest.approx(np.pi / 2, abs=0.05)
+    assert np.all(np.diff(during) <= 1e-9), "phi only falls while dressing"
+
+
+def test_keypoints_with_a_tool_offset_give_the_frame_at_once(tmp_path):
+    store = SessionStore(tmp_path)
+    dresser = SyntheticDresser.for_seed(5)
+    offset = np.array([0.0, 0.0, 0.1])  # the tool tip, 10 cm along the end effector's z
+    with (
+        SyntheticBackend(SyntheticConfig(max_speed=5.0)) as robot,
+        Recorder(robot, store, trial=TRIAL) as recorder,
+    ):
+        robot.set_mode(Mode.GUIDING)
+        for name in ("wrist", "elbow", "shoulder"):
+            point = getattr(dresser.frame, name)
+            robot.guide({0: point + np.array([0.0, 0.0, 0.1])})  # z of the EE points down
+            time.sleep(0.25)
+            keypoint = recorder.capture_keypoint(name, arm=0, tool_offset=offset)
+            np.testing.assert_allclose(keypoint.position, point, atol=1e-9)
+        assert recorder.keypoints is not None
+        assert recorder.status().psi == pytest.approx(dresser.frame.psi, abs=1e-9)
+    summary = read_summary(recorder.result.path)
+    assert summary.keypoints is not None
+    np.testing.assert_allclose(summary.keypoints.elbow.tool_offset, offset)
+    assert summary.psi == pytest.approx(dresser.frame.psi, abs=1e-9)
+
+
+def test_degenerate_keypoints_are_rejected_and_never_stored(tmp_path):
+    store = SessionStore(tmp_path)
+    with SyntheticBackend() as robot, Recorder(robot, store, trial=TRIAL) as recorder:
+        time.sleep(0.05)
+        recorder.capture_keypoint("wrist")
+        recorder.capture_keypoint("elbow")
+        with pytest.raises(GeometryError, match="capture them again"):
+            recorder.capture_keypoint("shoulder")
+        assert recorder.keypoints is None
+    session = read_session(recorder.result.path)
+    assert session.summary.keypoints is None
+    rejected = [e for e in session.events if e.kind == "keypoints_rejected"]
+    assert len(rejected) == 1 and "mm apart" in rejected[0].message
+
+
+def test_a_robot_error_closes_the_recording_cleanly_and_marks_it(tmp_path):
+    store = SessionStore(tmp_path)
+    started = time.monotonic()
+    result = _record(store, 10.0, backend_config=SyntheticConfig(fail_after=0.5))
+    assert time.monotonic() - started < 3.0, "the recorder stops at once"
+    assert result.stats.ended is EndReason.BACKEND_ERROR and "reflex" in result.stats.message
+    summary = read_summary(result.path)
+    assert summary.ended is EndReason.BACKEND_ERROR
+    assert 400 <= summary.samples <= 600
+    assert "backend_error" in [e.kind for e in read_session(result.path).events]
+    entry = store.entry(result.session_id)
+    assert entry.broken is None and not entry.kept, "kept only if someone decides so"
+
+
+def test_a_full_queue_drops_cycles_counts_them_and_the_file_shows_the_gaps(tmp_path):
+    # A writer that wakes every 0.4 s with room for 50 cycles must drop most of each interval.
+    config = CaptureConfig(queue_capacity=50, writer=WriterConfig(chunk_interval=0.4))
+    result = _record(SessionStore(tmp_path), 1.2, config=config)
+    stats = result.stats
+    assert stats.dropped_queue > 500 and stats.missing_cycles == 0
+    gaps, seq = _seq_gaps(result.path)
+    assert seq.size == stats.samples
+    assert 0 < gaps <= stats.dropped_queue, "dropped after the last written cycle: no gap"
+    with open(result.path, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        *_, last = reader.iter_decoded_messages(topics=["/capture/status"])
+    handed = last.decoded_message.samples
+    assert handed == stats.samples + stats.dropped_queue, "every cycle is written or counted"
+    assert stats.max_gap > 0.1
+
+
+def test_cycles_the_backend_lost_are_counted_as_missing(tmp_path):
+    config = CaptureConfig(poll_interval=0.02)
+    backend_config = SyntheticConfig(buffer_cycles=5)
+    result = _record(SessionStore(tmp_path), 1.0, backend_config=backend_config, config=config)
+    gaps, _ = _seq_gaps(result.path)
+    assert result.stats.missing_cycles == gaps > 500
+    assert result.stats.dropped_queue == 0
+
+
+def test_a_failing_observer_is_unsubscribed_and_the_recording_goes_on(tmp_path):
+    calls = {"bad": 0, "good": 0}
+
+    def bad(update: LiveUpdate) -> None:
+        calls["bad"] += 1
+        raise RuntimeError("plot crashed")
+
+    def good(update: LiveUpdate) -> None:
+        calls["good"] += 1
+        assert update.ee_positions.shape == (len(update.times), 2, 3)
+
+    store = SessionStore(tmp_path)
+    with SyntheticBackend() as robot, Recorder(robot, store, trial=TRIAL) as recorder:
+        recorder.add_observer(bad)
+        unsubscribe = recorder.add_observer(good)
+        time.sleep(0.5)
+        unsubscribe()
+        seen = calls["good"]
+        time.sleep(0.2)
+    assert calls["bad"] == 1 and seen >= 5 and calls["good"] == seen
+    assert recorder.result.dropped == 0
+
+
+def _mount_tmpfs(target, size: str) -> bool:
+    if os.geteuid() != 0:
+        return False
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(target)],
+        capture_output=True,
+    )
+    return done.returncode == 0
+
+
+def test_a_full_disk_stops_the_recorder_with_a_valid_file(tmp_path):
+    mount = tmp_path / "small"
+    mount.mkdir()
+    if not _mount_tmpfs(mount, "384k"):
+        pytest.skip("mounting a size-limited tmpfs needs root; the RLIMIT_FSIZE test covers it")
+    try:
+        store = SessionStore(mount)
+        started = time.monotonic()
+        result = _record(store, 30.0, driver=SyntheticDresser.for_seed(1, demo_duration=30))
+        assert time.monotonic() - started < 15.0
+        assert result.stats.ended is EndReason.DISK_FULL
+        assert "is full" in result.stats.message and "Free some space" in result.stats.message
+        summary = read_summary(result.path)
+        assert summary.ended is EndReason.DISK_FULL
+        gaps, seq = _seq_gaps(result.path)
+        assert gaps == 0 and seq.size > 100
+        with open(result.path, "rb") as stream:  # mcap's own reader accepts it too
+            count = sum(1 for _ in make_reader(stream).iter_messages(topics=["/robot/state"]))
+        assert count == seq.size
+    finally:
+        subprocess.run(["umount", str(mount)], check=False)
+
+
+def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path):
+    # RLIMIT_FSIZE makes the kernel refuse writes past 400 kB (EFBIG): a full disk without root.
+    script = (
+        "import resource, signal, sys;"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN);"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, 400_000));"
+        "from dresscapture.cli import main;"
+        "sys.exit(main(sys.argv[1:]))"
+    )
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            script,
+            "record",
+            "--backend",
+            "synthetic",
+            "--store",
+            str(tmp_path),
+            "--duration",
+            "20",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 1, done.stderr
+    assert "is full" in done.stderr
+    (path,) = tmp_path.glob("*.mcap")
+    assert path.stat().st_size <= 400_000
+    summary = read_summary(path)
+    assert summary.ended is EndReason.DISK_FULL and summary.samples > 100
+    assert _seq_gaps(path)[0] == 0

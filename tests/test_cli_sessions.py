@@ -1,0 +1,189 @@
+"""The ``record`` and ``sessions`` commands, called exactly as people call them."""
+
+from __future__ import annotations
+
+import json
+
+import pyarrow.csv as pa_csv
+import pyarrow.parquet as pq
+import pytest
+
+from dresscapture.cli import main
+from dresscapture.session.annotations import load_annotation
+from dresscapture.session.reader import read_summary
+from tests.session_files import write_session
+
+SID = "20250301T100000Z-abc123"
+
+
+@pytest.fixture
+def store(tmp_path):
+    day = 86_400 * 10**9
+    first = 1_740_823_200 * 10**9  # 2025-03-01 10:00 UTC
+    write_session(tmp_path / f"{SID}.mcap", n=1200, seed=2, created_ns=first)
+    write_session(
+        tmp_path / "20250302T100000Z-def456.mcap",
+        n=300,
+        seed=9,
+        garment="loose",
+        created_ns=first + day,
+    )
+    return tmp_path
+
+
+def _run(capsys, *argv):
+    status = main(list(argv))
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def test_record_writes_one_session_per_trial(tmp_path, capsys):
+    status, out, err = _run(
+        capsys,
+        "record",
+        "--backend",
+        "synthetic",
+        "--store",
+        str(tmp_path),
+        "--duration",
+        "1.5",
+        "--trials",
+        "2",
+        "--no-progress",
+        "--operator",
+        "ana",
+        "--garment",
+        "loose",
+    )
+    assert status == 0, err
+    files = sorted(tmp_path.glob("*.mcap"))
+    assert len(files) == 2 and out.count("completed") == 2
+    for path in files:
+        summary = read_summary(path)
+        assert summary.trial.operator == "ana" and summary.trial.garment.kind == "loose"
+        assert summary.backend["kind"] == "synthetic" and summary.samples >= 1400
+        assert summary.stats is not None and summary.stats.dropped == 0
+
+
+def test_record_from_the_twin_says_what_to_do_while_it_is_missing(tmp_path, capsys):
+    status, _, err = _run(capsys, "record", "--backend", "sim", "--store", str(tmp_path))
+    assert status == 2 and "--backend synthetic" in err
+
+
+def test_list_filters_and_json(store, capsys):
+    status, out, _ = _run(capsys, "sessions", "list", "--store", str(store))
+    assert status == 0 and SID in out and "def456" in out
+    _, out, _ = _run(capsys, "sessions", "list", "--store", str(store), "--garment", "loose")
+    assert SID not in out and "def456" in out
+    _, out, _ = _run(capsys, "sessions", "list", "--store", str(store), "--since", "2025-03-02")
+    assert SID not in out and "def456" in out
+    _, out, _ = _run(capsys, "sessions", "list", "--store", str(store), "--json")
+    rows = [json.loads(line) for line in out.splitlines()]
+    assert {r["session_id"] for r in rows} == {SID, "20250302T100000Z-def456"}
+    psi = next(r["psi"] for r in rows if r["session_id"] == SID)
+    lo, hi = f"{psi * 57.29577951308232 - 0.5:.2f}", f"{psi * 57.29577951308232 + 0.5:.2f}"
+    _, out, _ = _run(
+        capsys, "sessions", "list", "--store", str(store), "--psi-min", lo, "--psi-max", hi
+    )
+    assert SID in out
+
+
+def test_annotate_discard_restore_show(store, capsys):
+    status, _, _ = _run(
+        capsys,
+        "sessions",
+        "annotate",
+        SID,
+        "--store",
+        str(store),
+        "--outcome",
+        "partial",
+        "--effectiveness",
+        "62.5",
+        "--notes",
+        "caught at the elbow",
+    )
+    assert status == 0
+    annotation = load_annotation(store / f"{SID}.mcap")
+    assert annotation.effectiveness == pytest.approx(0.625)
+    assert annotation.effectiveness_source == "typed" and annotation.outcome == "partial"
+    assert _run(capsys, "sessions", "discard", SID, "--store", str(store))[0] == 0
+    _, out, _ = _run(capsys, "sessions", "list", "--store", str(store), "--discarded")
+    assert SID in out and "def456" not in out
+    assert _run(capsys, "sessions", "restore", SID, "--store", str(store))[0] == 0
+    _, out, _ = _run(capsys, "sessions", "list", "--store", str(store), "--kept")
+    assert SID in out
+    status, out, _ = _run(capsys, "sessions", "show", SID, "--store", str(store))
+    assert status == 0
+    assert "62.5 % (typed)" in out and "caught at the elbow" in out and "history" in out
+    assert "psi" in out and "/robot/state" in out and "295341-1325481" in out
+
+
+def test_export_csv_and_parquet(store, tmp_path, capsys):
+    csv_out, pq_out = tmp_path / "out" / "s.csv", tmp_path / "out" / "s.parquet"
+    assert (
+        _run(capsys, "sessions", "export", SID, "--store", str(store), "--out", str(csv_out))[0]
+        == 0
+    )
+    assert (
+        _run(capsys, "sessions", "export", SID, "--store", str(store), "--out", str(pq_out))[0] == 0
+    )
+    table_csv, table_pq = pa_csv.read_csv(csv_out), pq.read_table(pq_out)
+    assert table_csv.num_rows == table_pq.num_rows == 1200
+    for name in ("seq", "time", "arm0_q6", "arm1_tau0", "arm1_qw", "arm0_gripper", "arm0_phi"):
+        assert name in table_csv.column_names
+    assert table_pq.schema.metadata[b"session_id"] == SID.encode()
+    assert table_csv.column("seq").to_pylist() == list(range(1200))
+    status, _, err = _run(
+        capsys, "sessions", "export", SID, "--store", str(store), "--out", str(tmp_path / "s.xlsx")
+    )
+    assert status == 2 and ".csv or .parquet" in err
+
+
+def test_broken_files_are_named_and_the_rest_listed(store, capsys):
+    (store / "empty.mcap").write_bytes(b"")
+    (store / "notes.mcap").write_text("not a recording")
+    data = (store / f"{SID}.mcap").read_bytes()
+    (store / "cut.mcap").write_bytes(data[: len(data) // 3])
+    status, out, err = _run(capsys, "sessions", "list", "--store", str(store))
+    assert status == 0 and SID in out and "def456" in out
+    assert "3 broken file(s)" in err
+    for name, kind in (
+        ("empty.mcap", "empty"),
+        ("notes.mcap", "not_mcap"),
+        ("cut.mcap", "truncated"),
+    ):
+        assert f"{name}: [{kind}]" in err
+    status, out, _ = _run(
+        capsys,
+        "sessions",
+        "recover",
+        str(store / "cut.mcap"),
+        "--out",
+        str(store / "cut-recovered.mcap"),
+    )
+    assert status == 0 and "chunks" in out
+    assert read_summary(store / "cut-recovered.mcap").recovery is not None
+
+
+def test_recover_reports_a_damaged_file_with_a_failing_status(store, capsys):
+    data = bytearray((store / f"{SID}.mcap").read_bytes())
+    data[len(data) // 2 : len(data) // 2 + 32] = bytes(32)
+    (store / "damaged.mcap").write_bytes(bytes(data))
+    status, _out, err = _run(
+        capsys,
+        "sessions",
+        "recover",
+        str(store / "damaged.mcap"),
+        "--out",
+        str(store / "salvaged.mcap"),
+    )
+    assert status == 1 and "corrupt" in err and "salvaged" in err
+    assert (store / "salvaged.mcap").exists()
+
+
+def test_unknown_sessions_and_empty_annotations_say_what_to_do(store, capsys):
+    status, _, err = _run(capsys, "sessions", "show", "nope", "--store", str(store))
+    assert status == 2 and "sessions list" in err
+    status, _, err = _run(capsys, "sessions", "annotate", SID, "--store", str(store))
+    assert status == 2 and "nothing to annotate" in err

@@ -1,0 +1,166 @@
+"""Writing session files: round trips through real files, Foxglove channels, chunking."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+from scipy.spatial.transform import Rotation
+
+from dresscapture.robots.base import GarmentState, TimedPath
+from dresscapture.session import schemas as sc
+from dresscapture.session.reader import read_session, read_summary
+from dresscapture.session.records import EndReason, EventKind, RecordingStats
+from dresscapture.session.writer import ClockOrigin, SessionWriteError, SessionWriter, WriterConfig
+from tests.session_files import BACKEND, keypoints, make_states, trial, write_session
+
+
+def test_every_state_round_trips_exactly(tmp_path):
+    path = tmp_path / "s.mcap"
+    states = write_session(path, n=800, seed=3)
+    session = read_session(path)
+    for arm in range(2):
+        series = session.arms[arm]
+        np.testing.assert_array_equal(series.seq, [s.seq for s in states])
+        np.testing.assert_array_equal(series.time, [s.time for s in states])
+        np.testing.assert_array_equal(series.q, [s.arms[arm].q for s in states])
+        np.testing.assert_array_equal(series.dq, [s.arms[arm].dq for s in states])
+        np.testing.assert_array_equal(series.tau, [s.arms[arm].tau for s in states])
+        np.testing.assert_array_equal(series.ee_pose, [s.arms[arm].ee_pose for s in states])
+        np.testing.assert_array_equal(
+            series.gripper_width, [s.arms[arm].gripper_width for s in states]
+        )
+
+
+def test_metadata_keypoints_and_events_round_trip(tmp_path):
+    path = tmp_path / "s.mcap"
+    write_session(path, n=300, seed=1)
+    summary = read_summary(path)
+    assert summary.session_id == "s" and summary.format_version == sc.FORMAT_VERSION
+    assert summary.trial == trial()
+    assert summary.backend["kind"] == "real"
+    assert summary.backend["arm1_serial"] == "295341-1325481"
+    assert summary.backend["extra_host0"] == "172.16.0.2"
+    expected = keypoints(1)
+    assert summary.keypoints is not None
+    assert summary.psi == pytest.approx(expected.psi, abs=1e-15)
+    np.testing.assert_array_equal(summary.keypoints.elbow.position, expected.elbow.position)
+    assert summary.stats is not None and summary.stats.ended is EndReason.COMPLETED
+    assert summary.samples == 300 and summary.message_counts[sc.ROBOT_STATE] == 300
+    kinds = [e.kind for e in read_session(path).events]
+    assert kinds == ["start", "keypoints_set", "demonstration_start", "stop"]
+
+
+def test_garment_path_and_status_channels(tmp_path):
+    path = tmp_path / "s.mcap"
+    writer = SessionWriter(
+        path, session_id="s", trial=trial(), backend=BACKEND, origin=ClockOrigin(0.0, 10**18)
+    )
+    for state in make_states(10):
+        writer.write_state(state)
+    ring = np.column_stack([np.cos(np.arange(8)), np.sin(np.arange(8)), np.ones(8)]) * 0.05
+    writer.write_garment(GarmentState(time=0.005, armscye=ring, fell_off=False, held=(True, True)))
+    path_positions = np.linspace([0.4, -0.3, 0.4], [0.5, -0.2, 0.3], 5)[None]
+    writer.write_path(0.009, TimedPath(np.linspace(0, 1, 5), path_positions, (0,)), "policy.npz")
+    writer.write_status(0.009, {"elapsed": 0.009, "samples": 10, "dropped_queue": 0})
+    writer.close(RecordingStats(EndReason.STOPPED, "", 10, 0, 0, 0.001, 0.009, 0.0))
+    session = read_session(path)
+    assert session.garment_times.tolist() == [0.005]
+    np.testing.assert_allclose(session.garment_armscye[0], ring)
+    with open(path, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        decoded = {m.channel.topic: m.decoded_message for m in reader.iter_decoded_messages()}
+    generated = decoded["/path/generated"]
+    assert generated.source == "policy.npz" and len(generated.arms[0].positions) == 5
+    assert decoded["/capture/status"].samples == 10
+
+
+def test_foxglove_channels_show_arms_end_effectors_paths_and_the_person(tmp_path):
+    path = tmp_path / "s.mcap"
+    states = write_session(path, n=3000, seed=2)
+    by_time = {round(s.time * 1e9): s for s in states}
+    with open(path, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None
+        schema_of = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        assert schema_of["/tf"] == "foxglove.FrameTransforms"
+        assert schema_of["/arm0/ee_pose"] == "foxglove.PoseInFrame"
+        assert schema_of["/scene/arm"] == schema_of["/scene/paths"] == "foxglove.SceneUpdate"
+        t0 = min(m.log_time for _, _, m in reader.iter_messages(topics=["/robot/state"]))
+        tf_count = 0
+        children: set[str] = set()
+        for _, channel, message, decoded in reader.iter_decoded_messages(
+            topics=["/tf", "/arm1/ee_pose", "/scene/arm", "/scene/paths"]
+        ):
+            state = by_time[message.log_time - t0]
+            if channel.topic == "/tf":
+                tf_count += 1
+                for tf in decoded.transforms:
+                    children.add(tf.child_frame_id)
+                    if tf.child_frame_id == "arm0_ee":
+                        pose = state.arms[0].ee_pose
+                        t = tf.translation
+                        np.testing.assert_allclose([t.x, t.y, t.z], pose[:3, 3])
+                        r = tf.rotation
+                        matrix = Rotation.from_quat([r.x, r.y, r.z, r.w]).as_matrix()
+                        np.testing.assert_allclose(matrix, pose[:3, :3], atol=1e-12)
+            elif channel.topic == "/arm1/ee_pose":
+                assert decoded.frame_id == "world"
+                p = decoded.pose.position
+                np.testing.assert_allclose([p.x, p.y, p.z], state.arms[1].ee_pose[:3, 3])
+            elif channel.topic == "/scene/arm":
+                spheres = decoded.entities[0].spheres
+                centres = [
+                    [s.pose.position.x, s.pose.position.y, s.pose.position.z] for s in spheres
+                ]
+                expected = keypoints(2)
+                np.testing.assert_allclose(
+                    centres,
+                    [expected.wrist.position, expected.elbow.position, expected.shoulder.position],
+                )
+            else:
+                line = decoded.entities[0].lines[0]
+                assert len(line.points) >= 2
+    assert {"arm0_base", "arm1_base", "arm0_ee", "arm1_ee", "dressing_frame"} <= children
+    assert 55 <= tf_count <= 62, "the Foxglove view at 20 Hz over 3 s"
+
+
+def test_files_are_chunked_zstd_indexed_and_each_chunk_spans_one_flush(tmp_path):
+    path = tmp_path / "s.mcap"
+    write_session(path, n=1000, flush_every=25)
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) >= 40
+    assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+    assert all(c.message_index_offsets for c in summary.chunk_indexes)
+    spans = [(c.message_end_time - c.message_start_time) / 1e9 for c in summary.chunk_indexes]
+    assert max(spans) <= 0.025
+    assert sum(c.compressed_size for c in summary.chunk_indexes) < sum(
+        c.uncompressed_size for c in summary.chunk_indexes
+    )
+
+
+def test_close_twice_is_safe_and_writing_after_close_is_refused(tmp_path):
+    path = tmp_path / "s.mcap"
+    writer = SessionWriter(
+        path, session_id="s", trial=trial(), backend=BACKEND, origin=ClockOrigin(0.0, 10**18)
+    )
+    stats = RecordingStats(EndReason.COMPLETED, "", 0, 0, 0, 0.0, 0.0, 0.0)
+    writer.close(stats)
+    writer.close(stats)
+    with pytest.raises(SessionWriteError, match="closed"):
+        writer.write_event(0.0, EventKind.NOTE)
+    assert read_summary(path).samples == 0
+    with pytest.raises(SessionWriteError, match="already exists"):
+        SessionWriter(
+            path, session_id="s", trial=trial(), backend=BACKEND, origin=ClockOrigin(0.0, 10**18)
+        )
+
+
+def test_writer_config_is_validated():
+    with pytest.raises(ValueError, match="chunk_interval"):
+        WriterConfig(chunk_interval=0)
+    with pytest.raises(ValueError, match="chunk_size"):
+        WriterConfig(chunk_size=10)
