@@ -21,7 +21,7 @@ from pathlib import Path
 
 from mcap_protobuf.writer import Writer as ProtobufWriter
 
-from dresscapture.capture import Recorder
+from dresscapture.capture import Recorder, raise_process_priority
 from dresscapture.robots.base import Gripper, Mode
 from dresscapture.robots.synthetic import SyntheticBackend
 from dresscapture.robots.synthetic_driver import SyntheticDresser
@@ -59,6 +59,7 @@ def main() -> int:
     parser.add_argument("--store", type=Path, help="where to write (default: a temporary folder)")
     args = parser.parse_args()
     store_dir = args.store or Path(tempfile.mkdtemp(prefix="dresscapture-bench-"))
+    boosted = raise_process_priority()  # as `dresscapture record` does
 
     with SyntheticBackend() as robot:
         time.sleep(1.0)
@@ -67,7 +68,11 @@ def main() -> int:
 
     trial = TrialInfo(garment=Garment(kind="tight", armscye_circumference=0.3), operator="bench")
     dresser = SyntheticDresser.for_seed(0, demo_duration=max(1.0, args.seconds))
-    print(f"recording {args.seconds:.0f} s of 2 arms at 1 kHz into {store_dir} ...", flush=True)
+    priority = "raised priority" if boosted else "normal priority"
+    print(
+        f"recording {args.seconds:.0f} s of 2 arms at 1 kHz into {store_dir} ({priority}) ...",
+        flush=True,
+    )
     with SyntheticBackend() as robot:
         for arm in range(2):
             robot.gripper(arm, Gripper.GRASP)

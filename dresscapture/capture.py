@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import os
 import queue
 import threading
 import time
@@ -136,6 +137,23 @@ class _Op:
 
 
 _STOP = object()
+
+
+def raise_process_priority(nice: int = -10) -> bool:
+    """Best effort: run the calling thread, and every thread it starts afterwards, at ``nice``.
+
+    Call it once, before starting a :class:`Recorder`, in a process whose main job is
+    recording (``dresscapture record`` does): on a busy machine the 1 kHz capture and the chunk
+    closes, which bound what a crash loses, are then delayed less. All threads of the process
+    should get it, not only the recorder's — a thread holding the GIL at normal priority would
+    hold up the others. Needs CAP_SYS_NICE (root) to go below 0; returns False without it.
+    """
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)  # Linux: the calling thread; inherited
+    except (OSError, AttributeError) as error:
+        _log.info("recording at normal priority (%s)", error)
+        return False
+    return True
 
 
 class Recorder:

@@ -134,3 +134,36 @@ def write_session(
         )
     )
     return states
+
+
+def write_demo_session(path: Path, seed: int, n: int = 1500) -> None:
+    """A demonstration session made from the synthetic dresser's path (keypoints included)."""
+    from dresscapture.robots.synthetic_driver import SyntheticDresser
+
+    dresser = SyntheticDresser.for_seed(seed)
+    points = dresser.path(np.linspace(0.0, 1.0, n))
+    template = make_states(n, seed)
+    writer = SessionWriter(
+        path,
+        session_id=path.stem,
+        trial=trial(),
+        backend=BACKEND,
+        origin=ClockOrigin(backend_time=0.0, unix_ns=time.time_ns()),
+    )
+    frame = dresser.frame
+    writer.write_keypoints(
+        KeypointSet.from_points(frame.wrist, frame.elbow, frame.shoulder, method="scripted"), 0.0
+    )
+    writer.write_event(0.0, EventKind.KEYPOINTS_SET)
+    writer.write_event(0.0, EventKind.DEMONSTRATION_START)
+    for k, state in enumerate(template):
+        arms = []
+        for a, arm in enumerate(state.arms):
+            pose = arm.ee_pose.copy()
+            pose[:3, 3] = points[k, a]
+            arms.append(ArmState(arm.q, arm.dq, arm.tau, pose, arm.gripper_width))
+        writer.write_state(RobotState(state.seq, state.time, tuple(arms)))
+        if (k + 1) % 20 == 0:
+            writer.flush()
+    writer.write_event(template[-1].time, EventKind.DEMONSTRATION_END)
+    writer.close(RecordingStats(EndReason.COMPLETED, "", n, 0, 0, 0.001, template[-1].time, 0.0))

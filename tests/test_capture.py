@@ -216,11 +216,11 @@ def test_a_full_disk_stops_the_recorder_with_a_valid_file(tmp_path):
 
 
 def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path):
-    # RLIMIT_FSIZE makes the kernel refuse writes past 400 kB (EFBIG): a full disk without root.
+    # RLIMIT_FSIZE makes the kernel refuse writes past 250 kB (EFBIG): a full disk without root.
     script = (
         "import resource, signal, sys;"
         "signal.signal(signal.SIGXFSZ, signal.SIG_IGN);"
-        "resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, 400_000));"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (250_000, 250_000));"
         "from dresscapture.cli import main;"
         "sys.exit(main(sys.argv[1:]))"
     )
@@ -245,7 +245,21 @@ def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path)
     assert done.returncode == 1, done.stderr
     assert "is full" in done.stderr
     (path,) = tmp_path.glob("*.mcap")
-    assert path.stat().st_size <= 400_000
+    assert path.stat().st_size <= 250_000
     summary = read_summary(path)
     assert summary.ended is EndReason.DISK_FULL and summary.samples > 100
     assert _seq_gaps(path)[0] == 0
+
+
+@pytest.mark.soak
+def test_ten_minutes_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
+    store = SessionStore(tmp_path)
+    result = _record(store, 600.0, driver=SyntheticDresser.for_seed(6, demo_duration=600.0))
+    stats = result.stats
+    with capsys.disabled():
+        print(f"\n[capture soak] {result.summary_line()}")
+    assert stats.ended is EndReason.COMPLETED
+    assert stats.dropped == 0 and stats.samples >= 599_000
+    assert stats.max_gap == pytest.approx(0.001, abs=1e-9)
+    gaps, seq = _seq_gaps(result.path)
+    assert gaps == 0 and seq.size == stats.samples

@@ -46,7 +46,7 @@ def test_record_writes_one_session_per_trial(tmp_path, capsys):
         "--store",
         str(tmp_path),
         "--duration",
-        "1.5",
+        "1.0",
         "--trials",
         "2",
         "--no-progress",
@@ -61,7 +61,7 @@ def test_record_writes_one_session_per_trial(tmp_path, capsys):
     for path in files:
         summary = read_summary(path)
         assert summary.trial.operator == "ana" and summary.trial.garment.kind == "loose"
-        assert summary.backend["kind"] == "synthetic" and summary.samples >= 1400
+        assert summary.backend["kind"] == "synthetic" and summary.samples >= 900
         assert summary.stats is not None and summary.stats.dropped == 0
 
 

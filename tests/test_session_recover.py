@@ -105,7 +105,7 @@ def test_sigkill_loss_bound_over_many_kills(tmp_path, capsys):
         losses.append((killed_at - origin) / 1e9 - session.arms[0].time[-1])
     with capsys.disabled():
         print(
-            f"\n[recover] 20 kills: loss max {max(losses) * 1e3:.1f} ms, "
+            f"\n[recover] 20 kills lost (ms): {sorted(round(x * 1e3, 1) for x in losses)}; "
             f"mean {np.mean(losses) * 1e3:.1f} ms"
         )
     assert max(losses) <= MAX_LOSS

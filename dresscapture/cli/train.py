@@ -1,9 +1,74 @@
-"""``dresscapture train``: train the bimanual policy from the kept sessions of a store."""
+"""``dresscapture train``: train the bimanual policy from the kept sessions of a store.
+
+The policy file records exactly which sessions trained it. A store with unreadable files is
+refused until they are recovered, moved out or discarded.
+
+Example::
+
+    $ dresscapture train --store sessions --out policy.npz
+"""
 
 from __future__ import annotations
 
 import argparse
 
+from tqdm import tqdm
+
+from dresscapture.errors import SessionError
+from dresscapture.session.store import SessionStore, resolve_store
+from dresscapture.session.training import DEFAULT_RATE_HZ, kept_session_paths, train_from_store
+
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add this module's command (not implemented yet: adds nothing)."""
+    """Add the ``train`` command."""
+    parser = subparsers.add_parser(
+        "train",
+        help="train the bimanual policy from the kept sessions",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--store", help="session store folder (default $DRESSCAPTURE_STORE or sessions/)"
+    )
+    parser.add_argument("--out", required=True, help="policy file to write (.npz)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every fit")
+    parser.add_argument(
+        "--max-components", type=int, default=12, help="largest K tried by the BIC sweep"
+    )
+    parser.add_argument(
+        "--rate", type=float, default=DEFAULT_RATE_HZ, help="samples/s kept per session"
+    )
+    parser.add_argument("--no-progress", action="store_true")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.max_components < 1:
+        raise SessionError(f"--max-components must be at least 1, got {args.max_components}")
+    store = SessionStore(resolve_store(args.store))
+    count = len(kept_session_paths(store))  # refuses broken stores before any work
+    with (
+        tqdm(
+            total=count, desc="reading sessions", unit="session", disable=args.no_progress
+        ) as reading,
+        tqdm(total=100, desc="training", unit="%", disable=args.no_progress) as training,
+    ):
+
+        def step(message: str, fraction: float) -> None:
+            training.set_description_str(f"training: {message}"[:60])
+            training.n = round(100 * fraction)
+            training.refresh()
+
+        run_ = train_from_store(
+            store,
+            args.out,
+            seed=args.seed,
+            rate_hz=args.rate,
+            on_session=lambda _: reading.update(),
+            progress=step,
+            k_range=range(1, args.max_components + 1),
+        )
+    print(run_.policy.report.summary())
+    sessions = ", ".join(run_.sessions)
+    print(f"policy {run_.output} trained from {len(run_.sessions)} sessions: {sessions}")
+    return 0

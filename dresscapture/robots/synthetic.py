@@ -59,8 +59,9 @@ class SyntheticConfig:
 
     control_rate_hz: float = 1000.0
     """Control cycles per second."""
-    buffer_cycles: int = 2000
-    """States kept between drains; older ones are lost and show as gaps in ``seq``."""
+    buffer_cycles: int = 10_000
+    """States kept between drains (10 s at 1 kHz); older ones are lost and show as gaps in
+    ``seq``."""
     max_speed: float = 0.25
     """End-effector speed cap when guiding, m/s."""
     base_positions: tuple[tuple[float, float, float], ...] = ((0.0, -0.55, 0.0), (0.0, 0.55, 0.0))

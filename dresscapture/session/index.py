@@ -59,6 +59,8 @@ class SessionEntry:
     recovered: bool = False
     kept: bool = False
     """Effective decision: the annotation's, else kept unless the recording ended abnormally."""
+    discarded: bool = False
+    """True when an operator discarded it explicitly (also possible for a broken file)."""
     outcome: str | None = None
     effectiveness: float | None = None
     notes: str = ""
@@ -190,6 +192,7 @@ def _entry(name: str, record: dict[str, Any]) -> SessionEntry:
         file=name,
         **fields,
         kept=bool(kept) and facts.get("broken") is None,
+        discarded=annotation.get("kept") is False,
         outcome=annotation.get("outcome"),
         effectiveness=annotation.get("effectiveness"),
         notes=annotation.get("notes", ""),

@@ -24,7 +24,7 @@ import functools
 import json
 import logging
 import os
-import time
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,13 +76,14 @@ class DiskFullError(SessionWriteError):
 class WriterConfig:
     """How a session file is written."""
 
-    chunk_interval: float = 0.025
+    chunk_interval: float = 0.02
     """Seconds between chunk closes (:meth:`SessionWriter.flush`); bounds what a killed writer
     loses."""
     chunk_size: int = 1 << 20
     """Also close a chunk once it holds this many uncompressed bytes."""
     fsync_interval: float = 1.0
-    """fsync the file at least this often, s; bounds what a power loss loses."""
+    """fsync the file this often (on a thread of its own), s; bounds what a power loss
+    loses."""
     viz_rate_hz: float = 20.0
     """Rate of the Foxglove channels (``/tf``, end-effector poses), Hz."""
     path_rate_hz: float = 10.0
@@ -105,6 +106,38 @@ class WriterConfig:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.chunk_size < 1024:
             raise ValueError(f"chunk_size must be at least 1024 bytes, got {self.chunk_size}")
+
+
+def _raise(error: OSError) -> None:
+    raise error
+
+
+class _Syncer:
+    """fsyncs a file every ``interval`` seconds on its own thread.
+
+    fsync can block for hundreds of milliseconds on a busy disk; done by the writer thread it
+    would hold up chunk closes, and a kill meanwhile would lose all of that time.
+    """
+
+    def __init__(self, fd: int, interval: float) -> None:
+        self.error: OSError | None = None
+        self._fd = fd
+        self._interval = interval
+        self._stopped = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="dresscapture-fsync", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stopped.wait(self._interval):
+            try:
+                os.fsync(self._fd)
+            except OSError as error:
+                self.error = error
+                return
+
+    def stop(self) -> None:
+        self._stopped.set()
+        self._thread.join()
 
 
 class _FileSink:
@@ -229,7 +262,6 @@ class SessionWriter:
         self._pose_topics = [sc.arm_pose_topic(i) for i in range(len(backend.arms))]
         self._ee_frames = [(fg.WORLD, fg.ee_frame(i)) for i in range(len(backend.arms))]
         self._set_static_frames(None)
-        self._last_sync = time.monotonic()
         self._mcap = Writer(
             self._sink,  # type: ignore[arg-type]  # a file-like object with write/tell/flush
             chunk_size=self.config.chunk_size,
@@ -237,8 +269,14 @@ class SessionWriter:
             index_types=IndexType.ALL,
         )
         self._channels: dict[str, int] = {}
-        self._guard(self._start, session_id, trial)
+        try:
+            self._guard(self._start, session_id, trial)
+        except SessionWriteError:  # nothing recorded yet: leave no half-made file behind
+            os.close(self._sink.fd)
+            self.path.unlink(missing_ok=True)
+            raise
         self._state_channel = self._channels[sc.ROBOT_STATE]
+        self._syncer = _Syncer(self._sink.fd, self.config.fsync_interval)
 
     # -- setup -------------------------------------------------------------------------------
 
@@ -462,13 +500,11 @@ class SessionWriter:
     # -- chunks, durability, end -------------------------------------------------------------
 
     def flush(self) -> None:
-        """Close the open chunk (everything written so far is then recoverable); fsync when
-        ``fsync_interval`` has passed. The recorder calls it every ``chunk_interval``."""
+        """Close the open chunk: everything written so far is then recoverable after a kill.
+        The recorder calls it every ``chunk_interval``."""
         self._guard(self._mcap.flush)
-        now = time.monotonic()
-        if now - self._last_sync >= self.config.fsync_interval:
-            self._last_sync = now
-            self._guard(os.fsync, self._sink.fd)
+        if self._syncer.error is not None:  # e.g. ENOSPC reported at writeback
+            self._guard(_raise, self._syncer.error)
 
     def close(self, stats: RecordingStats) -> None:
         """Write the end record and the summary, fsync and close. Safe to call twice.
@@ -478,6 +514,7 @@ class SessionWriter:
         """
         if self._closed:
             return
+        self._syncer.stop()
         try:
             if self.error is None:
                 self._guard(self._mcap.flush)  # the last chunk first: kept even if the end fails
