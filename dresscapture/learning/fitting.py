@@ -47,9 +47,11 @@ log = logging.getLogger(__name__)
 #: Default number of consecutive non-improving K after which a BIC sweep stops.
 DEFAULT_PATIENCE = 3
 
-#: EM settings passed to scikit-learn; ``reg_covar`` is in the scaled space (a standard
-#: deviation floor of 3 % of each column's spread unless ``min_std`` asks for more).
-EM_SETTINGS: dict[str, float | int] = {"max_iter": 100, "tol": 1e-3, "reg_covar": 1e-3}
+#: EM settings passed to scikit-learn. ``reg_covar`` is in the scaled space: a standard deviation
+#: floor of 3 % of each column's spread unless ``min_std`` asks for more. ``tol`` (change of the
+#: mean log-likelihood per sample at which EM stops) is 3e-3 rather than scikit-learn's 1e-3: on
+#: the policy's data that changed neither the chosen K nor the held-out error, at 0.6x the time.
+EM_SETTINGS: dict[str, float | int] = {"max_iter": 100, "tol": 3e-3, "reg_covar": 1e-3}
 
 
 class TrainingCancelled(DresscaptureError):
