@@ -28,6 +28,8 @@ _COMMAND_MODULES = (
     "dresscapture.cli.record",
     "dresscapture.cli.sessions",
     "dresscapture.cli.train",
+    "dresscapture.cli.robot",
+    "dresscapture.cli.replay",
 )
 
 
