@@ -13,16 +13,17 @@ import numpy as np
 
 from dresscapture.robots.base import ArmInfo, ArmState, BackendInfo, RobotState
 from dresscapture.robots.synthetic_driver import synthetic_posture
+from dresscapture.session.keypoints import KeypointSet
+from dresscapture.session.metadata import ClockOrigin
 from dresscapture.session.records import (
     EndReason,
     EventKind,
     Garment,
-    KeypointSet,
     RecordingStats,
     Subject,
     TrialInfo,
 )
-from dresscapture.session.writer import ClockOrigin, SessionWriter, WriterConfig
+from dresscapture.session.writer import SessionWriter, WriterConfig
 
 
 def _base(y: float) -> np.ndarray:

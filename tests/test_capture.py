@@ -14,14 +14,18 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from dresscapture.capture import CaptureConfig, Recorder
 from dresscapture.errors import GeometryError
+from dresscapture.geometry import DressingFrame
 from dresscapture.robots.base import Mode
 from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
 from dresscapture.robots.synthetic_driver import SyntheticDresser
 from dresscapture.session.live import CaptureState, LiveUpdate
-from dresscapture.session.reader import read_session, read_summary
-from dresscapture.session.records import EndReason, EventKind, Garment, TrialInfo
+from dresscapture.session.metadata import ClockOrigin
+from dresscapture.session.reader import read_session
+from dresscapture.session.records import EndReason, EventKind, Garment, RecordingStats, TrialInfo
 from dresscapture.session.store import SessionStore
-from dresscapture.session.writer import WriterConfig
+from dresscapture.session.summary import read_summary
+from dresscapture.session.writer import DiskFullError, SessionWriter, WriterConfig
+from tests.session_files import BACKEND, make_states
 
 TRIAL = TrialInfo(garment=Garment(kind="tight", armscye_circumference=0.3), operator="test")
 
@@ -58,7 +62,10 @@ def test_thirty_seconds_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
     gaps, seq = _seq_gaps(result.path)
     assert gaps == 0 and seq.size == stats.samples
     keypoints = session.summary.keypoints
-    assert keypoints is not None and keypoints.psi == pytest.approx(dresser.frame.psi, abs=1e-3)
+    assert keypoints is not None
+    captured = [getattr(keypoints, n).position for n in ("wrist", "elbow", "shoulder")]
+    assert keypoints.psi == DressingFrame.from_keypoints(*captured).psi
+    assert keypoints.psi == pytest.approx(dresser.frame.psi, abs=0.01), "touched within 1 mm"
     for name in ("wrist", "elbow", "shoulder"):
         assert getattr(keypoints, name).method == "end_effector"
         np.testing.assert_allclose(
@@ -195,7 +202,7 @@ def _mount_tmpfs(target, size: str) -> bool:
 def test_a_full_disk_stops_the_recorder_with_a_valid_file(tmp_path):
     mount = tmp_path / "small"
     mount.mkdir()
-    if not _mount_tmpfs(mount, "384k"):
+    if not _mount_tmpfs(mount, "512k"):
         pytest.skip("mounting a size-limited tmpfs needs root; the RLIMIT_FSIZE test covers it")
     try:
         store = SessionStore(mount)
@@ -208,8 +215,10 @@ def test_a_full_disk_stops_the_recorder_with_a_valid_file(tmp_path):
         assert summary.ended is EndReason.DISK_FULL
         gaps, seq = _seq_gaps(result.path)
         assert gaps == 0 and seq.size > 100
-        with open(result.path, "rb") as stream:  # mcap's own reader accepts it too
-            count = sum(1 for _ in make_reader(stream).iter_messages(topics=["/robot/state"]))
+        with open(result.path, "rb") as stream:  # closed normally: summary and indexes
+            reader = make_reader(stream)
+            assert reader.get_summary() is not None
+            count = sum(1 for _ in reader.iter_messages(topics=["/robot/state"]))
         assert count == seq.size
     finally:
         subprocess.run(["umount", str(mount)], check=False)
@@ -243,12 +252,17 @@ def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path)
         timeout=60,
     )
     assert done.returncode == 1, done.stderr
-    assert "is full" in done.stderr
+    assert "file-size limit" in done.stderr and "closed normally" in done.stderr
     (path,) = tmp_path.glob("*.mcap")
     assert path.stat().st_size <= 250_000
     summary = read_summary(path)
     assert summary.ended is EndReason.DISK_FULL and summary.samples > 100
     assert _seq_gaps(path)[0] == 0
+    with open(path, "rb") as stream:  # closed normally, under the limit
+        reader = make_reader(stream)
+        assert reader.get_summary() is not None
+        count = sum(1 for _ in reader.iter_messages(topics=["/robot/state"]))
+    assert count == summary.samples
 
 
 @pytest.mark.soak
@@ -263,3 +277,41 @@ def test_ten_minutes_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
     assert stats.max_gap == pytest.approx(0.001, abs=1e-9)
     gaps, seq = _seq_gaps(result.path)
     assert gaps == 0 and seq.size == stats.samples
+
+
+def test_a_write_that_fails_past_the_reserve_leaves_a_valid_file(tmp_path):
+    # The writer keeps room reserved for the file's end, so a full disk normally stops it
+    # cleanly; here one big chunk outgrows the reserve on a nearly full disk, so the write
+    # itself fails, and the file is cut back and closed without summary.
+    mount = tmp_path / "tiny"
+    mount.mkdir()
+    if not _mount_tmpfs(mount, "1m"):
+        pytest.skip("mounting a size-limited tmpfs needs root")
+    try:
+        (mount / "filler").write_bytes(bytes(1024 * 1024 - 300 * 1024))
+        path = mount / "s.mcap"
+        writer = SessionWriter(
+            path,
+            session_id="s",
+            trial=TRIAL,
+            backend=BACKEND,
+            origin=ClockOrigin(0.0, time.time_ns()),
+            config=WriterConfig(chunk_size=64 * 1024),
+        )
+        try:
+            with pytest.raises(DiskFullError, match="last complete chunk"):
+                for state in make_states(20_000):  # never flushed: chunks close by size only
+                    writer.write_state(state)
+        finally:
+            stats = RecordingStats(EndReason.COMPLETED, "", writer.samples, 0, 0, 0.0, 0.0, 0.0)
+            writer.close(stats)
+        summary = read_summary(path)
+        assert summary.ended is EndReason.DISK_FULL and summary.samples > 100
+        assert _seq_gaps(path)[0] == 0
+        with open(path, "rb") as stream:
+            reader = make_reader(stream)
+            assert reader.get_summary() is None, "footer without summary"
+            count = sum(1 for _ in reader.iter_messages(topics=["/robot/state"]))
+        assert count == summary.samples
+    finally:
+        subprocess.run(["umount", str(mount)], check=False)

@@ -10,7 +10,7 @@ import pytest
 
 from dresscapture.cli import main
 from dresscapture.session.annotations import load_annotation
-from dresscapture.session.reader import read_summary
+from dresscapture.session.summary import read_summary
 from tests.session_files import write_session
 
 SID = "20250301T100000Z-abc123"

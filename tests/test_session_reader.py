@@ -7,13 +7,11 @@ import time
 import pytest
 from mcap.writer import Writer
 
-from dresscapture.session.reader import BrokenSessionError, read_session, read_summary
+from dresscapture.session.metadata import META_SESSION, ClockOrigin
+from dresscapture.session.reader import read_session
 from dresscapture.session.records import EventKind
-from dresscapture.session.writer import (
-    META_SESSION,
-    ClockOrigin,
-    SessionWriter,
-)
+from dresscapture.session.summary import BrokenSessionError, read_summary
+from dresscapture.session.writer import SessionWriter
 from tests.session_files import BACKEND, trial, write_session
 
 

@@ -14,10 +14,11 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from dresscapture.errors import SessionError
-from dresscapture.session.reader import BrokenSessionError, read_session, read_summary
+from dresscapture.session.reader import read_session
 from dresscapture.session.records import EndReason
 from dresscapture.session.recover import recover_session
 from dresscapture.session.store import SessionStore
+from dresscapture.session.summary import BrokenSessionError, read_summary
 from tests.session_files import write_session
 
 MAX_LOSS = 0.050  # seconds of recording a SIGKILL may cost

@@ -10,9 +10,11 @@ from scipy.spatial.transform import Rotation
 
 from dresscapture.robots.base import GarmentState, TimedPath
 from dresscapture.session import schemas as sc
-from dresscapture.session.reader import read_session, read_summary
+from dresscapture.session.metadata import ClockOrigin
+from dresscapture.session.reader import read_session
 from dresscapture.session.records import EndReason, EventKind, RecordingStats
-from dresscapture.session.writer import ClockOrigin, SessionWriteError, SessionWriter, WriterConfig
+from dresscapture.session.summary import read_summary
+from dresscapture.session.writer import SessionWriteError, SessionWriter, WriterConfig
 from tests.session_files import BACKEND, keypoints, make_states, trial, write_session
 
 

@@ -23,9 +23,9 @@ from dresscapture.errors import SessionError
 from dresscapture.session.annotations import OUTCOMES, load_annotation
 from dresscapture.session.export import export_session
 from dresscapture.session.index import SessionEntry, entry_as_dict
-from dresscapture.session.reader import read_summary
 from dresscapture.session.recover import recover_session
 from dresscapture.session.store import SessionFilter, SessionStore, resolve_store
+from dresscapture.session.summary import read_summary
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -13,26 +13,20 @@ The README's "Session files" section is the file format's documentation.
 """
 
 from dresscapture.session.annotations import Annotation, load_annotation
+from dresscapture.session.keypoints import Keypoint, KeypointSet
 from dresscapture.session.live import CaptureState, CaptureStatus, LiveUpdate
-from dresscapture.session.reader import (
-    BrokenSessionError,
-    Session,
-    SessionSummary,
-    read_session,
-    read_summary,
-)
+from dresscapture.session.reader import Session, read_session
 from dresscapture.session.records import (
     EndReason,
     EventKind,
     Garment,
-    Keypoint,
-    KeypointSet,
     RecordingStats,
     Subject,
     TrialInfo,
 )
 from dresscapture.session.recover import RecoveryReport, recover_session
 from dresscapture.session.store import SessionFilter, SessionStore, resolve_store
+from dresscapture.session.summary import BrokenSessionError, SessionSummary, read_summary
 from dresscapture.session.writer import DiskFullError, SessionWriteError
 
 __all__ = [

@@ -17,7 +17,7 @@ import pinocchio as pin
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
 from numpy.typing import NDArray
 
-from dresscapture.session.records import KEYPOINT_NAMES, KeypointSet
+from dresscapture.session.keypoints import KEYPOINT_NAMES, KeypointSet
 from dresscapture.session.schemas import FrameTransforms, PoseInFrame, SceneUpdate
 
 FloatArray = NDArray[np.float64]

@@ -24,7 +24,7 @@ from dresscapture.session.annotations import (
     load_annotation,
     write_json_atomic,
 )
-from dresscapture.session.reader import BrokenSessionError, read_summary
+from dresscapture.session.summary import BrokenSessionError, read_summary
 
 _log = logging.getLogger(__name__)
 

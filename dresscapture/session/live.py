@@ -78,6 +78,17 @@ class CaptureStatus:
         """Every cycle missing from the file."""
         return self.dropped_queue + self.missing_cycles
 
+    def counters(self) -> dict[str, float]:
+        """The fields of a ``/capture/status`` record."""
+        return {
+            "elapsed": self.elapsed,
+            "samples": self.samples,
+            "dropped_queue": self.dropped_queue,
+            "missing_cycles": self.missing_cycles,
+            "max_gap": self.max_gap,
+            "writer_cpu": self.writer_cpu,
+        }
+
     @property
     def writer_load(self) -> float:
         """Writer CPU as a fraction of one core over the elapsed time."""

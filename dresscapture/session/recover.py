@@ -33,8 +33,8 @@ from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
 from dresscapture.errors import SessionError
-from dresscapture.session.reader import BrokenSessionError
-from dresscapture.session.writer import META_RECOVERY
+from dresscapture.session.metadata import META_RECOVERY
+from dresscapture.session.summary import BrokenSessionError
 
 _DAMAGE = (
     McapError,

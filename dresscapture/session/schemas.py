@@ -12,6 +12,7 @@ The README's "Session files" section documents the same topics for people; keep 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,6 +26,7 @@ from foxglove_schemas_protobuf import (  # imported for their descriptors in the
     Vector3_pb2,
 )
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap_protobuf.schema import build_file_descriptor_set
 
 #: Version of the file format as a whole (topics, metadata records, message schemas). A reader
 #: opens files of this version and older; a newer file is refused with a message to upgrade.
@@ -187,6 +189,14 @@ class Topic:
 
 #: Both arms' states, one message per control cycle.
 ROBOT_STATE = "/robot/state"
+
+
+@functools.cache
+def schema_data(schema_name: str) -> bytes:
+    """The serialized ``FileDescriptorSet`` of a topic's message (computed once per process)."""
+    message = next(t.message for t in TOPICS.values() if t.schema_name == schema_name)
+    data: bytes = build_file_descriptor_set(message).SerializeToString()
+    return data
 
 
 def arm_pose_topic(arm: int) -> str:

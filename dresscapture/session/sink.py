@@ -1,0 +1,161 @@
+"""The file under a session writer: whole-record writes, truncation, a lock, space reserved
+for the file's end, periodic fsync."""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import fcntl
+import logging
+import os
+import resource
+import threading
+from collections.abc import Callable
+from pathlib import Path
+
+from mcap.data_stream import RecordBuilder
+from mcap.records import DataEnd, Footer, Metadata
+from mcap.writer import MCAP0_MAGIC
+
+_log = logging.getLogger(__name__)
+
+_FALLOC_FL_KEEP_SIZE = 1
+_UNSUPPORTED = (errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL, errno.ENODEV)
+
+
+def _load_fallocate() -> Callable[[int, int, int, int], int] | None:
+    """``fallocate(2)`` from the C library (``os`` has no KEEP_SIZE flag), or None."""
+    try:
+        function = ctypes.CDLL(None, use_errno=True).fallocate
+    except (OSError, AttributeError):
+        return None
+    function.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_longlong, ctypes.c_longlong]
+    function.restype = ctypes.c_int
+    loaded: Callable[[int, int, int, int], int] = function
+    return loaded
+
+
+_fallocate = _load_fallocate()
+
+
+class FileSink:
+    """The file under the MCAP writer: remembers where the last complete write ended.
+
+    The ``mcap`` writer hands over whole records in every ``write`` call, so the offset after a
+    successful call is a record boundary; a failed call is undone by truncating back to it.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
+        self.offset = 0
+        self.good = 0
+        self._can_reserve = _fallocate is not None
+        soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+        self._size_limit = None if soft == resource.RLIM_INFINITY else soft
+        try:  # held while recording: readers tell "being recorded" from "killed"
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            _log.warning("could not lock %s; listing may not tell it is being recorded", path)
+
+    def write(self, data: bytes | bytearray | memoryview) -> int:
+        view = memoryview(data)
+        while view:
+            n = os.write(self.fd, view)
+            self.offset += n
+            view = view[n:]
+        self.good = self.offset
+        return len(data)
+
+    def tell(self) -> int:
+        return self.offset
+
+    def flush(self) -> None:
+        pass  # every write() already went to the OS
+
+    def truncate(self, offset: int) -> None:
+        os.ftruncate(self.fd, offset)
+        os.lseek(self.fd, offset, os.SEEK_SET)
+        self.offset = self.good = offset
+
+    def reserve(self, nbytes: int) -> None:
+        """Have ``nbytes`` allocated beyond the end of the file (the size does not change).
+
+        The writer keeps room for its end record and summary this way: a full disk (or a
+        process file-size limit, ``RLIMIT_FSIZE``) shows up here, while the file can still be
+        closed normally. Raises ``OSError`` (ENOSPC, EFBIG, ...); file systems without
+        ``fallocate`` only get the size-limit check.
+        """
+        if self._size_limit is not None and self.offset + nbytes > self._size_limit:
+            raise OSError(errno.EFBIG, os.strerror(errno.EFBIG))
+        if not self._can_reserve or _fallocate is None:
+            return
+        if _fallocate(self.fd, _FALLOC_FL_KEEP_SIZE, self.offset, nbytes) != 0:
+            code = ctypes.get_errno()
+            if code in _UNSUPPORTED:
+                self._can_reserve = False
+                return
+            raise OSError(code, os.strerror(code))
+
+    def release_reserve(self) -> None:
+        """Give back the space reserved beyond the end (a same-size truncate frees it)."""
+        os.ftruncate(self.fd, self.offset)
+
+    def end_after_error(self, name: str, metadata: dict[str, str]) -> None:
+        """Cut a failed write off and end the file: a metadata record, data end, footer.
+
+        The result is a valid MCAP file without summary section. Raises ``OSError`` when even
+        that does not fit; the file then ends after its last complete record.
+        """
+        good = self.good
+        self.truncate(good)
+        builder = RecordBuilder()
+        Metadata(name=name, metadata=metadata).write(builder)
+        DataEnd(data_section_crc=0).write(builder)
+        Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(builder)
+        try:
+            self.write(builder.end() + MCAP0_MAGIC)
+            os.fsync(self.fd)
+        except OSError:
+            self.truncate(good)
+            raise
+
+
+class Syncer:
+    """fsyncs a file every ``interval`` seconds on its own thread.
+
+    fsync can block for hundreds of milliseconds on a busy disk; done by the writer thread it
+    would hold up chunk closes, and a kill meanwhile would lose all of that time.
+    """
+
+    def __init__(self, fd: int, interval: float) -> None:
+        self.error: OSError | None = None
+        self._fd = fd
+        self._interval = interval
+        self._stopped = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="dresscapture-fsync", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stopped.wait(self._interval):
+            try:
+                os.fsync(self._fd)
+            except OSError as error:
+                self.error = error
+                return
+
+    def stop(self) -> None:
+        self._stopped.set()
+        self._thread.join()
+
+
+def fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)

@@ -1,0 +1,102 @@
+"""The Foxglove view of a recording: decimated channels that Foxglove's 3-D panel draws.
+
+:class:`FoxgloveView` turns the control-rate robot states into ``/tf`` (arm bases, end
+effectors, the dressing frame), ``/arm{i}/ee_pose`` and the end-effector paths of
+``/scene/paths``, at the rates of :class:`~dresscapture.session.writer.WriterConfig`. The
+message builders themselves are in :mod:`dresscapture.session.foxglove`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Protocol
+
+import numpy as np
+
+from dresscapture.robots.base import BackendInfo, RobotState
+from dresscapture.session import foxglove as fg
+from dresscapture.session import schemas as sc
+from dresscapture.session.keypoints import KeypointSet
+
+
+class ViewRates(Protocol):
+    """The rates of the view (:class:`~dresscapture.session.writer.WriterConfig` has them)."""
+
+    @property
+    def viz_rate_hz(self) -> float: ...
+    @property
+    def path_rate_hz(self) -> float: ...
+    @property
+    def path_block(self) -> float: ...
+    @property
+    def path_update(self) -> float: ...
+
+
+class FoxgloveView:
+    """Foxglove messages for a stream of robot states (one writer thread uses it)."""
+
+    def __init__(self, backend: BackendInfo, rates: ViewRates) -> None:
+        n_arms = len(backend.arms)
+        self._backend = backend
+        self._rates = rates
+        self._next_viz = -np.inf
+        self._next_path = -np.inf
+        self._points: list[list[list[float]]] = [[] for _ in range(n_arms)]
+        self._block = 0
+        self._block_start: float | None = None
+        self._last_update = 0.0
+        self._pose_topics = [sc.arm_pose_topic(i) for i in range(n_arms)]
+        self._ee_frames = [(fg.WORLD, fg.ee_frame(i)) for i in range(n_arms)]
+        self.set_keypoints(None)
+
+    def set_keypoints(self, keypoints: KeypointSet | None) -> None:
+        """Frames that do not move: arm bases and, once known, the dressing frame."""
+        frames = [(fg.WORLD, fg.base_frame(i)) for i in range(len(self._backend.arms))]
+        poses = [np.asarray(info.base_pose) for info in self._backend.arms]
+        if keypoints is not None:
+            frames.append((fg.WORLD, fg.DRESSING_FRAME))
+            poses.append(fg.dressing_frame_transform(keypoints))
+        self._static_frames = frames
+        self._static_positions = [pose[:3, 3].tolist() for pose in poses]
+        self._static_quats = fg.quaternions_xyzw(np.array([pose[:3, :3] for pose in poses]))
+
+    def messages(self, state: RobotState, log_time: int) -> Iterator[tuple[str, bytes]]:
+        """The ``(topic, serialized message)`` pairs due at this state (mostly none)."""
+        t = state.time
+        if t >= self._next_viz:
+            self._next_viz = t + 1.0 / self._rates.viz_rate_hz
+            yield from self._poses(state, log_time)
+        if t >= self._next_path:
+            self._next_path = t + 1.0 / self._rates.path_rate_hz
+            yield from self._paths(state, log_time)
+
+    def _poses(self, state: RobotState, log_time: int) -> Iterator[tuple[str, bytes]]:
+        rotations = [arm.ee_pose[:3, :3] for arm in state.arms]
+        positions = [arm.ee_pose[:3, 3].tolist() for arm in state.arms]
+        quats = fg.quaternions_xyzw(np.array(rotations))
+        transforms = fg.frame_transforms(
+            log_time,
+            self._static_frames + self._ee_frames,
+            self._static_positions + positions,
+            self._static_quats + quats,
+        )
+        yield "/tf", transforms.SerializeToString()
+        for topic, position, quat in zip(self._pose_topics, positions, quats, strict=True):
+            yield topic, fg.pose_in_frame(log_time, position, quat).SerializeToString()
+
+    def _paths(self, state: RobotState, log_time: int) -> Iterator[tuple[str, bytes]]:
+        if self._block_start is None:
+            self._block_start = self._last_update = state.time
+        for i, arm in enumerate(state.arms):
+            self._points[i].append(arm.ee_position.tolist())
+        new_block = state.time - self._block_start >= self._rates.path_block
+        if new_block or state.time - self._last_update >= self._rates.path_update:
+            self._last_update = state.time
+            for i, points in enumerate(self._points):
+                if len(points) >= 2:
+                    segment = fg.path_segment(log_time, i, self._block, np.array(points))
+                    yield "/scene/paths", segment.SerializeToString()
+        if new_block:
+            self._block += 1
+            self._block_start = state.time
+            self._points = [points[-1:] for points in self._points]
