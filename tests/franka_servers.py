@@ -1,9 +1,10 @@
 """Simulated FR3 servers for the real-arm tests: franky-sim processes on loopback addresses.
 
-``franky-sim -s mujoco --hostname 127.0.0.N`` serves the libfranka protocol (robot on port 1337,
-hand on 1338) for one simulated FR3. Each server is a child process started with a timeout on
-its readiness and killed by its process id. The ports are fixed per address, so these servers
-cannot be shared between parallel pytest workers: the tests that use them live in one module.
+``franky-sim -s mujoco --hostname 127.X.Y.Z`` serves the libfranka protocol (robot on port 1337,
+hand on 1338) for one simulated FR3. Each server process is started with a timeout on its
+readiness and killed by its process id. The ports are fixed per address, so every process picks
+loopback addresses nothing else listens on (:func:`free_hosts`): test runs in other worktrees
+or pytest workers on the same machine do not collide.
 Run as a script (``python tests/franka_servers.py HOST...``) it is the server process itself.
 
 :class:`IncompatibleServer` answers libfranka's connect request with "incompatible library
@@ -26,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-#: Loopback addresses of the two simulated arms.
-PAIR_HOSTS = ("127.0.0.2", "127.0.0.3")
+#: Ports libfranka uses on every robot host (robot, hand).
+PORTS = (1337, 1338)
 #: Where the simulated arms' bases stand in franky-sim's scene (apart, so they never touch).
 BASE_POSITIONS = ((0.0, -0.6, 0.0), (0.0, 0.6, 0.0))
 #: Their calibration: base poses in the world of the synthetic seated person
@@ -36,6 +37,11 @@ WORLD_BASES = ((0.45, 0.7, 0.45, -np.pi / 2), (0.45, -0.55, 0.45, np.pi / 2))
 READY_LINE = "franky-sim ready"
 #: Realtime priority of the simulated robots (below franky's control loop, above the readers).
 SERVER_PRIORITY = 20
+#: Wall-clock length of one simulated 1 ms control cycle, in cycles. Slightly slower than real
+#: time, the simulation loop sleeps a little every cycle instead of spinning to catch up, so at
+#: realtime priority it never takes a whole core from the test (and from others on the machine).
+#: The robot clock still advances 1 ms per cycle; libfranka follows the robot's packets.
+SLOWDOWN = 1.25
 
 
 class SimProcess:
@@ -46,8 +52,12 @@ class SimProcess:
     has its own simulation (and a process to kill on its own).
     """
 
-    def __init__(self, hosts: tuple[str, ...], start_timeout: float = 60.0) -> None:
-        self.hosts = hosts
+    def __init__(
+        self, hosts: tuple[str, ...] | None = None, *, count: int = 2, start_timeout: float = 60.0
+    ) -> None:
+        self.fixed = hosts
+        self.count = len(hosts) if hosts else count
+        self.hosts: tuple[str, ...] = hosts or ()
         self.start_timeout = start_timeout
         self.process: subprocess.Popen[bytes] | None = None
         fd, name = tempfile.mkstemp(prefix="franky-sim-", suffix=".log")
@@ -59,7 +69,21 @@ class SimProcess:
         return self.process is not None and self.process.poll() is None
 
     def start(self) -> None:
-        """Start the servers and wait until they listen; raise RuntimeError on timeout."""
+        """Start the servers and wait until they listen; raise RuntimeError on timeout.
+
+        Without fixed hosts, free loopback addresses are picked (other test runs on the same
+        machine may hold some), and picked again if another process took them meanwhile.
+        """
+        for attempt in range(5):
+            self.hosts = self.fixed or free_hosts(self.count, skip=attempt * 50)
+            try:
+                self._start()
+                return
+            except RuntimeError:
+                if self.fixed or attempt == 4:
+                    raise
+
+    def _start(self) -> None:
         with self._log.open("wb") as out:
             self.process = subprocess.Popen(
                 [sys.executable, "-u", str(Path(__file__).resolve()), *self.hosts],
@@ -102,8 +126,9 @@ class IncompatibleServer:
     UDP port) with status ``kIncompatibleLibraryVersion`` and ``server_version``.
     """
 
-    def __init__(self, host: str = "127.0.0.9", server_version: int = 3) -> None:
-        self.host = host
+    def __init__(self, host: str | None = None, server_version: int = 3) -> None:
+        self.host = host or free_hosts(1, skip=3000)[0]
+        host = self.host
         self.server_version = server_version
         self.requests: list[int] = []
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -149,6 +174,28 @@ def _recv(sock: socket.socket, size: int) -> bytes:
     return data
 
 
+def free_hosts(count: int, skip: int = 0) -> tuple[str, ...]:
+    """``count`` loopback addresses on which nothing listens on libfranka's ports."""
+    found: list[str] = []
+    block = 20 + os.getpid() % 200  # spread concurrent test runs over different blocks
+    for n in range(skip, skip + 4000):
+        host = f"127.{block}.{n // 250}.{n % 250 + 2}"
+        if all(_bindable(host, port) for port in PORTS):
+            found.append(host)
+            if len(found) == count:
+                return tuple(found)
+    raise RuntimeError("no free loopback address for a simulated robot")
+
+
+def _bindable(host: str, port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        try:
+            probe.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
 def base_pose(index: int) -> np.ndarray:
     """``T_world_base`` of simulated arm ``index``: :data:`WORLD_BASES` (x, y, z, yaw)."""
     x, y, z, yaw = WORLD_BASES[index]
@@ -168,7 +215,7 @@ def _serve(hosts: list[str]) -> None:
             sim.add_robot(position=BASE_POSITIONS[i % len(BASE_POSITIONS)])
         with SimulationServer(sim, hostname_candidates=hosts) as server:
             print(READY_LINE, [r.hostname for r in server.robot_servers], flush=True)
-            server.run_forever()
+            server.run_forever(realtime=SLOWDOWN)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from dresscapture.policy import BimanualPolicy
 from dresscapture.replay import EndReason, Replay, SafetyLimits, plan_replay
 from dresscapture.robots.base import Mode
 from dresscapture.synthetic import seated_arm, synthetic_demonstrations
-from tests.franka_servers import PAIR_HOSTS, SimProcess, base_pose
+from tests.franka_servers import SimProcess, base_pose
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -25,7 +25,7 @@ MARKS = np.array([[0.33, 0.075, 0.80], [0.57, 0.075, 0.80], [0.45, 0.075, 0.97]]
 
 @pytest.fixture(scope="module")
 def sim_pair():
-    server = SimProcess(PAIR_HOSTS)
+    server = SimProcess(count=2)
     server.start()
     try:
         yield server
@@ -51,9 +51,9 @@ def move_to_mark(backend, point: int, arm: int) -> None:
 
 def test_robot_file_check_calibrate_recover_and_replay(sim_pair, tmp_path, capsys):
     robots = tmp_path / "robots.json"
-    assert main(["robot", "init", str(robots), "--hosts", *PAIR_HOSTS]) == 0
+    assert main(["robot", "init", str(robots), "--hosts", *sim_pair.hosts]) == 0
     assert main(["robot", "init", str(robots)]) == 2  # never overwrites
-    assert json.loads(robots.read_text())["arms"][1]["host"] == PAIR_HOSTS[1]
+    assert json.loads(robots.read_text())["arms"][1]["host"] == sim_pair.hosts[1]
     capsys.readouterr()
 
     assert main(["robot", "check", "--robots", str(robots), "--no-realtime"]) == 0

@@ -7,6 +7,7 @@ these tests share one module and run in one process.
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 
@@ -20,14 +21,14 @@ from dresscapture.replay import EndReason, Replay, SafetyLimits, Workspace, plan
 from dresscapture.robots.base import Gripper, Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
 from dresscapture.synthetic import seated_arm, synthetic_demonstrations
-from tests.franka_servers import PAIR_HOSTS, IncompatibleServer, SimProcess, base_pose
+from tests.franka_servers import IncompatibleServer, SimProcess, base_pose, free_hosts
 
 pytestmark = pytest.mark.timeout(120)
 
 KIN = ArmKinematics.fr3()
 
 
-def config(hosts=PAIR_HOSTS, **shared) -> FrankaConfig:
+def config(hosts, **shared) -> FrankaConfig:
     arms = tuple(
         FrankaArmConfig(name=name, host=host, base_pose=base_pose(i))
         for i, (name, host) in enumerate(zip(("left", "right"), hosts, strict=True))
@@ -38,7 +39,7 @@ def config(hosts=PAIR_HOSTS, **shared) -> FrankaConfig:
 @pytest.fixture(scope="module")
 def sim_pair():
     """Both simulated arms in one process (one scene, one clock), started once per module."""
-    server = SimProcess(PAIR_HOSTS)
+    server = SimProcess(count=2)
     try:
         yield server
     finally:
@@ -48,7 +49,7 @@ def sim_pair():
 @pytest.fixture
 def robot(sim_pair):
     sim_pair.ensure_running()
-    with FrankaBackend(config()) as backend:
+    with FrankaBackend(config(sim_pair.hosts)) as backend:
         yield backend
 
 
@@ -74,7 +75,7 @@ def test_connect_reads_both_arms_in_world_at_the_control_rate(robot):
     info = robot.info
     assert info.kind == "real" and info.control_rate_hz == 1000.0
     assert [a.name for a in info.arms] == ["left", "right"]
-    assert "franky-control" in info.library and info.extra["arm1.host"] == PAIR_HOSTS[1]
+    assert "franky-control" in info.library and info.extra["arm1.host"] == robot.config.arms[1].host
     state = robot.read_state()
     for arm in (0, 1):
         s = state.arms[arm]
@@ -196,11 +197,11 @@ def test_stop_during_replay_halts_both_arms_within_a_cycle(robot):
 
 def test_killed_server_mid_replay_stops_the_other_arm_with_a_clear_error(sim_pair):
     sim_pair.kill()  # two single-arm processes instead, to kill one arm on its own
-    hosts = ("127.0.0.4", "127.0.0.5")
-    servers = [SimProcess((host,)) for host in hosts]
+    servers = [SimProcess(count=1) for _ in range(2)]
     try:
         for server in servers:
             server.start()
+        hosts = (servers[0].hosts[0], servers[1].hosts[0])
         with FrankaBackend(config(hosts)) as robot:
             state = robot.read_state()
             positions, covariances = dressing_like_path(state)
@@ -228,6 +229,7 @@ def test_killed_server_mid_replay_stops_the_other_arm_with_a_clear_error(sim_pai
             time.sleep(0.3)
             assert np.abs(np.array(left.robot.state.q) - q).max() < 1e-3
             # Recovery reconnects once the server is back.
+            servers[1].fixed = servers[1].hosts  # back on the same address
             servers[1].start()
             robot.recover()
             assert robot.read_state().arms[1].q.shape == (7,)
@@ -237,15 +239,16 @@ def test_killed_server_mid_replay_stops_the_other_arm_with_a_clear_error(sim_pai
 
 
 def test_version_mismatch_and_unreachable_host_are_clear_errors():
-    server = IncompatibleServer("127.0.0.9", server_version=3)
+    server = IncompatibleServer(server_version=3)
+    nobody = free_hosts(2, skip=3500)  # nothing listens there
     try:
         with pytest.raises(BackendError) as caught:
-            FrankaBackend(config(("127.0.0.9", "127.0.0.10"))).connect()
+            FrankaBackend(config((server.host, nobody[0]))).connect()
         text = str(caught.value)
-        assert "arm 'left' at 127.0.0.9" in text and "protocol versions" in text
+        assert f"arm 'left' at {server.host}" in text and "protocol versions" in text
         assert "Incompatible library version" in text  # the robot's own words
         assert server.requests, "the client never sent its version"
     finally:
         server.close()
-    with pytest.raises(BackendError, match=r"cannot reach arm .left. at 127\.0\.0\.11"):
-        FrankaBackend(config(("127.0.0.11", "127.0.0.12"))).connect()
+    with pytest.raises(BackendError, match=f"cannot reach arm 'left' at {re.escape(nobody[0])}"):
+        FrankaBackend(config(nobody)).connect()

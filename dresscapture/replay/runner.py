@@ -278,7 +278,11 @@ class Replay:
                     break
                 if backend.motion_finished():
                     for state in backend.drain(timeout=0.0):
-                        watch.check(state)
+                        verdict = watch.check(state)
+                        if verdict is not None:
+                            reason, message = verdict
+                            self.stop()
+                            break
                     break
                 if time.monotonic() > deadline:
                     reason = EndReason.TIMEOUT

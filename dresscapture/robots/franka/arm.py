@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from dresscapture.errors import BackendError
 from dresscapture.robots.base import ArmState
-from dresscapture.robots.franka import messages
+from dresscapture.robots.franka import messages, motions
 from dresscapture.robots.franka.config import FrankaArmConfig, FrankaConfig
 from dresscapture.robots.franka.scheduling import (
     CONTROL_PRIORITY,
@@ -253,45 +253,19 @@ class FrankaArm:
         """Hold the current end-effector pose under the robot's Cartesian impedance."""
         if self.latest is None:
             raise BackendError(f"arm {self.name!r} has delivered no state yet")
-        pose = np.linalg.inv(self.config.base_pose) @ self.latest.ee_pose
-        franky = self._franky
-        return franky.CartesianWaypointMotion(
-            [franky.CartesianWaypoint(franky.Affine(pose))], return_when_finished=False
+        return motions.hold(
+            self._franky, np.linalg.inv(self.config.base_pose) @ self.latest.ee_pose
         )
 
     def zero_torque_motion(self, lower: FloatArray, upper: FloatArray) -> Any:
-        """A gravity-compensated zero-torque controller with soft joint-limit repulsion."""
-        return self._franky.SimpleTorqueMotion(
-            initial_torque=np.zeros(7),
-            signal_timeout=None,
-            lower_joint_limits=np.asarray(lower, dtype=np.float64),
-            upper_joint_limits=np.asarray(upper, dtype=np.float64),
-        )
+        """Zero torque with soft joint-limit repulsion (see :func:`motions.zero_torque`)."""
+        return motions.zero_torque(self._franky, lower, upper)
 
     def waypoint_motion(
         self, times_ms: NDArray[np.int64], poses: FloatArray, velocities: FloatArray, factor: float
     ) -> Any:
-        """A Cartesian waypoint motion through ``poses`` (M, 4, 4) in the base frame.
-
-        ``times_ms`` (M,) are the planned arrival times (robot ms from the start, strictly
-        increasing, the first > 0); ``velocities`` (M, 3) the planned linear velocities (m/s);
-        ``factor`` scales franky's Cartesian limits (velocity, acceleration, jerk).
-        """
-        franky = self._franky
-        waypoints = []
-        previous = 0
-        for ms, pose, vel in zip(times_ms, poses, velocities, strict=True):
-            twist = franky.Twist(np.asarray(vel, dtype=np.float64), np.zeros(3))
-            target = franky.CartesianState(
-                franky.RobotPose(franky.Affine(pose)), franky.RobotVelocity(twist)
-            )
-            waypoints.append(
-                franky.CartesianWaypoint(target, minimum_time=franky.Duration(int(ms - previous)))
-            )
-            previous = int(ms)
-        return franky.CartesianWaypointMotion(
-            waypoints, relative_dynamics_factor=franky.RelativeDynamicsFactor(factor, 1.0, 1.0)
-        )
+        """A replay motion (see :func:`motions.waypoints`)."""
+        return motions.waypoints(self._franky, times_ms, poses, velocities, factor)
 
     def stop(self) -> None:
         """Halt the running motion (franky's ``stop``); the robot then holds its pose."""

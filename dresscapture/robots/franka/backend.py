@@ -37,7 +37,7 @@ from dresscapture.robots.base import (
     RobotState,
     TimedPath,
 )
-from dresscapture.robots.franka import messages
+from dresscapture.robots.franka import messages, motions
 from dresscapture.robots.franka.arm import FrankaArm
 from dresscapture.robots.franka.config import FrankaConfig
 from dresscapture.robots.franka.pairing import StatePairing
@@ -46,6 +46,12 @@ from dresscapture.robots.franka.stopper import ParallelStop, StopReport
 
 _log = logging.getLogger(__name__)
 
+#: Control cycles after a path's last waypoint is due before it counts as finished.
+_SETTLE_CYCLES = 50
+#: A waiting :meth:`FrankaBackend.drain` wakes once this many states are there (5 ms): a caller
+#: draining in a tight loop would otherwise wake every cycle and keep the interpreter lock from
+#: the state readers.
+_NOTIFY_BATCH = 5
 #: States kept for :meth:`FrankaBackend.drain` (60 s at 1 kHz); older ones are dropped.
 _BUFFER = 60_000
 
@@ -69,6 +75,7 @@ class FrankaBackend(Backend):
         self._newest_state: RobotState | None = None
         self._fault: BackendError | None = None
         self._follow_arms: tuple[int, ...] = ()
+        self._follow_end_seq = 0
         self._stopper: ParallelStop | None = None
         self.last_stop: StopReport | None = None
         self._saved_switch = sys.getswitchinterval()
@@ -166,7 +173,8 @@ class FrankaBackend(Backend):
                 robot_state = RobotState(seq=ref_ms - t0, time=(ref_ms - t0) / 1000.0, arms=arms)
                 self._buffer.append(robot_state)
             self._newest_state = robot_state
-            self._ready.notify_all()
+            if len(self._buffer) >= _NOTIFY_BATCH:
+                self._ready.notify_all()
 
     def _on_fault(self, index: int, error: BackendError) -> None:
         with self._ready:
@@ -200,7 +208,7 @@ class FrankaBackend(Backend):
     def drain(self, timeout: float = 0.1) -> list[RobotState]:
         self.require_connected()
         with self._ready:
-            if not self._buffer and self._fault is None and timeout > 0:
+            if len(self._buffer) < _NOTIFY_BATCH and self._fault is None and timeout > 0:
                 self._ready.wait(timeout)
             if self._fault is not None:
                 raise self._fault
@@ -236,7 +244,7 @@ class FrankaBackend(Backend):
     def follow(self, path: TimedPath) -> None:
         self._check_usable()
         ms = np.round(path.times * 1000.0).astype(np.int64)
-        keep = _waypoint_samples(ms, self.config.waypoint_period_ms)
+        keep = motions.waypoint_samples(ms, self.config.waypoint_period_ms)
         speed = np.linalg.norm(np.diff(path.positions, axis=1), axis=-1) / np.diff(path.times)
         peak = float(speed.max())
         if peak > self.config.max_speed:
@@ -248,43 +256,45 @@ class FrankaBackend(Backend):
         limit = 0.98 * factor * self.config.max_speed
         if self._mode is not Mode.HOLD:  # a hold is a Cartesian motion: follow takes over from it
             self._halt_all()
-        motions = []
+        ready = []
         for row, index in enumerate(path.arms):
             arm = self._arms[index]
             current = arm.latest
             if current is None:
                 raise BackendError(f"arm {arm.name!r} has delivered no state yet")
-            base_inv = np.linalg.inv(arm.config.base_pose)
-            world = path.positions[row]
-            start = current.ee_position
-            gap = float(np.linalg.norm(world[0] - start))
+            gap = float(np.linalg.norm(path.positions[row, 0] - current.ee_position))
             if gap > 0.01:
                 raise BackendError(
                     f"the path for arm {arm.name!r} starts {gap:.3f} m from the arm; plan the "
                     "approach with dresscapture.replay"
                 )
-            poses = np.repeat((base_inv @ current.ee_pose)[None], world.shape[0], axis=0)
-            poses[:, :3, 3] = world @ base_inv[:3, :3].T + base_inv[:3, 3]
-            if path.orientations is not None:
-                poses[:, :3, :3] = base_inv[:3, :3] @ _quat_to_matrix(path.orientations[row])
-            vel = np.gradient(poses[:, :3, 3], path.times, axis=0)
-            vel[0] = vel[-1] = 0.0
-            norm = np.linalg.norm(vel, axis=-1, keepdims=True)
-            vel = np.where(norm > limit, vel * limit / np.maximum(norm, 1e-12), vel)
-            motions.append((arm, arm.waypoint_motion(ms[keep], poses[keep], vel[keep], factor)))
+            poses, vel = motions.follow_targets(
+                path, row, arm.config.base_pose, current.ee_pose, limit
+            )
+            ready.append((arm, arm.waypoint_motion(ms[keep], poses[keep], vel[keep], factor)))
         # Start both arms back to back: the motions were built beforehand.
-        for arm, motion in motions:
+        for arm, motion in ready:
             arm.start(motion)
         self._follow_arms = tuple(path.arms)
+        now = self._newest_state.seq if self._newest_state is not None else 0
+        self._follow_end_seq = now + int(ms[-1]) + _SETTLE_CYCLES
         self._mode = Mode.FOLLOW
 
     def motion_finished(self) -> bool:
+        """True once the path's last waypoint is due (the arms then hold it: mode ``HOLD``).
+
+        Also True when a follow motion ended early (stopped, or the robot reported an error).
+        """
         if self._mode is not Mode.FOLLOW:
             return True
-        if any(self._arms[i].in_motion.is_set() for i in self._follow_arms):
-            return False
-        self._mode = Mode.IDLE
-        return True
+        if not all(self._arms[i].in_motion.is_set() for i in self._follow_arms):
+            self._mode = Mode.IDLE
+            return True
+        newest = self._newest_state
+        if newest is not None and newest.seq >= self._follow_end_seq:
+            self._mode = Mode.HOLD
+            return True
+        return False
 
     def stop(self) -> None:
         """Halt both arms now: every arm's stop command goes out from its own waiting thread."""
@@ -317,27 +327,3 @@ class FrankaBackend(Backend):
     def gripper(self, arm: int, command: Gripper) -> bool:
         self._check_usable()
         return self._arms[arm].grip(command is Gripper.GRASP)
-
-
-def _waypoint_samples(ms: np.ndarray, period_ms: int) -> np.ndarray:
-    """Mask of the samples sent as waypoints: about one per ``period_ms``, always the last.
-
-    The start (where the arm is) is never a waypoint. Ruckig interpolates between waypoints with
-    the planned velocities, so a smooth path needs few; every waypoint switch costs the
-    generator a replanning step.
-    """
-    keep = np.zeros(ms.size, dtype=bool)
-    last = ms[0]
-    for k in range(1, ms.size - 1):
-        if ms[k] - last >= period_ms:
-            keep[k] = True
-            last = ms[k]
-    keep[-1] = True
-    return keep
-
-
-def _quat_to_matrix(quats: np.ndarray) -> np.ndarray:
-    """Rotation matrices (M, 3, 3) of unit quaternions (M, 4) ``(w, x, y, z)``."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_quat(np.asarray(quats)[:, [1, 2, 3, 0]]).as_matrix()

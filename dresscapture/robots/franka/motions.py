@@ -1,0 +1,115 @@
+"""The franky motions the backend runs, and how a :class:`TimedPath` becomes one.
+
+All targets are in the arm's base frame (franky's ``O_T_EE``); every motion runs in franky's C++
+control loop.
+
+* :func:`hold` — keep the current pose (Cartesian impedance, never finishes by itself).
+* :func:`zero_torque` — kinesthetic teaching: zero torque on top of the robot's gravity
+  compensation, soft repulsion near the joint limits.
+* :func:`waypoints` — a replay: Cartesian waypoints with planned velocities and arrival times,
+  jerk-limited by Ruckig under a velocity limit; holds the last waypoint when done.
+* :func:`follow_targets` — one arm's row of a :class:`TimedPath` as base-frame poses and
+  velocities, thinned to about one waypoint per period.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dresscapture.robots.base import TimedPath
+
+FloatArray = NDArray[np.float64]
+
+
+def hold(franky: Any, pose: FloatArray) -> Any:
+    """Hold ``pose`` (4, 4), base frame, under the robot's Cartesian impedance."""
+    return franky.CartesianWaypointMotion(
+        [franky.CartesianWaypoint(franky.Affine(pose))], return_when_finished=False
+    )
+
+
+def zero_torque(franky: Any, lower: FloatArray, upper: FloatArray) -> Any:
+    """Zero torque on top of gravity compensation; repulsion near ``lower``/``upper`` (7,) rad."""
+    return franky.SimpleTorqueMotion(
+        initial_torque=np.zeros(7),
+        signal_timeout=None,
+        lower_joint_limits=np.asarray(lower, dtype=np.float64),
+        upper_joint_limits=np.asarray(upper, dtype=np.float64),
+    )
+
+
+def waypoints(
+    franky: Any,
+    times_ms: NDArray[np.int64],
+    poses: FloatArray,
+    velocities: FloatArray,
+    factor: float,
+) -> Any:
+    """A Cartesian waypoint motion through ``poses`` (M, 4, 4).
+
+    ``times_ms`` (M,) are the planned arrival times (robot ms from the start, strictly
+    increasing, the first > 0), each waypoint's minimum time the gap to the previous one;
+    ``velocities`` (M, 3) the planned linear velocities (m/s); ``factor`` scales the robot's
+    Cartesian velocity limit. The motion keeps holding its last waypoint when done: the arms stay
+    where the path ends (holding the garment) instead of dropping to the robot's idle hold.
+    """
+    targets = []
+    previous = 0
+    for ms, pose, vel in zip(times_ms, poses, velocities, strict=True):
+        twist = franky.Twist(np.asarray(vel, dtype=np.float64), np.zeros(3))
+        state = franky.CartesianState(
+            franky.RobotPose(franky.Affine(pose)), franky.RobotVelocity(twist)
+        )
+        targets.append(
+            franky.CartesianWaypoint(state, minimum_time=franky.Duration(int(ms - previous)))
+        )
+        previous = int(ms)
+    return franky.CartesianWaypointMotion(
+        targets,
+        relative_dynamics_factor=franky.RelativeDynamicsFactor(factor, 1.0, 1.0),
+        return_when_finished=False,
+    )
+
+
+def waypoint_samples(ms: NDArray[np.int64], period_ms: int) -> NDArray[np.bool_]:
+    """Mask of the samples sent as waypoints: about one per ``period_ms``, always the last.
+
+    The start (where the arm is) is never a waypoint. Ruckig interpolates between waypoints with
+    the planned velocities, so a smooth path needs few; every waypoint switch costs the
+    generator a replanning step.
+    """
+    keep = np.zeros(ms.size, dtype=bool)
+    last = ms[0]
+    for k in range(1, ms.size - 1):
+        if ms[k] - last >= period_ms:
+            keep[k] = True
+            last = ms[k]
+    keep[-1] = True
+    return keep
+
+
+def follow_targets(
+    path: TimedPath, row: int, base_pose: FloatArray, current_pose: FloatArray, limit: float
+) -> tuple[FloatArray, FloatArray]:
+    """Base-frame poses (M, 4, 4) and velocities (M, 3) of row ``row`` of ``path``.
+
+    Without orientations in the path the arm keeps ``current_pose``'s (world) orientation;
+    velocities are the path's central differences, zero at both ends, at most ``limit`` m/s.
+    """
+    base_inv = np.linalg.inv(base_pose)
+    world = path.positions[row]
+    poses = np.repeat((base_inv @ current_pose)[None], world.shape[0], axis=0)
+    poses[:, :3, 3] = world @ base_inv[:3, :3].T + base_inv[:3, 3]
+    if path.orientations is not None:
+        from scipy.spatial.transform import Rotation
+
+        quats = np.asarray(path.orientations[row])[:, [1, 2, 3, 0]]  # (w,x,y,z) -> (x,y,z,w)
+        poses[:, :3, :3] = base_inv[:3, :3] @ Rotation.from_quat(quats).as_matrix()
+    vel = np.gradient(poses[:, :3, 3], path.times, axis=0)
+    vel[0] = vel[-1] = 0.0
+    norm = np.linalg.norm(vel, axis=-1, keepdims=True)
+    vel = np.where(norm > limit, vel * limit / np.maximum(norm, 1e-12), vel)
+    return poses, vel
