@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from dresscapture.robots.base import Mode
 from dresscapture.synthetic import seated_arm, synthetic_demonstrations
 from tests.franka_servers import SimProcess, base_pose
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = [pytest.mark.franky_sim, pytest.mark.timeout(180)]
 
 #: Three marks both simulated arms can reach, in the world of the synthetic person.
 MARKS = np.array([[0.33, 0.075, 0.80], [0.57, 0.075, 0.80], [0.45, 0.075, 0.97]])
@@ -33,6 +34,21 @@ def sim_pair():
         server.kill()
 
 
+def wait_until_at_rest(backend, timeout: float = 5.0) -> None:
+    """Until both end effectors moved less than 0.1 mm over 50 ms."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        before = backend.read_state()
+        time.sleep(0.05)
+        after = backend.read_state()
+        moved = [
+            np.linalg.norm(after.arms[a].ee_position - before.arms[a].ee_position) for a in (0, 1)
+        ]
+        if max(moved) < 1e-4:
+            return
+    raise AssertionError("the simulated arms did not come to rest")
+
+
 def move_to_mark(backend, point: int, arm: int) -> None:
     """What the operator's hand does: bring arm ``arm``'s tool tip onto mark ``point``.
 
@@ -41,9 +57,10 @@ def move_to_mark(backend, point: int, arm: int) -> None:
     inv = np.linalg.inv(base_pose(arm))
     target = inv[:3, :3] @ MARKS[point] + inv[:3, 3]
     backend.set_mode(Mode.HOLD)
+    wait_until_at_rest(backend)
     plan = plan_replay(
         np.stack([[target, target]]), backend.read_state(), backend.info.arms,
-        SafetyLimits(speed_cap=0.25), arms=(arm,),
+        SafetyLimits(), arms=(arm,),
     )  # fmt: skip
     assert Replay(backend, plan).run().reason is EndReason.COMPLETED
     backend.set_mode(Mode.GUIDING)

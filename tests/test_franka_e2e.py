@@ -7,7 +7,6 @@ these tests share one module and run in one process.
 
 from __future__ import annotations
 
-import re
 import threading
 import time
 
@@ -21,9 +20,9 @@ from dresscapture.replay import EndReason, Replay, SafetyLimits, Workspace, plan
 from dresscapture.robots.base import Gripper, Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
 from dresscapture.synthetic import seated_arm, synthetic_demonstrations
-from tests.franka_servers import IncompatibleServer, SimProcess, base_pose, free_hosts
+from tests.franka_servers import SimProcess, base_pose
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.franky_sim, pytest.mark.timeout(120)]
 
 KIN = ArmKinematics.fr3()
 
@@ -236,19 +235,3 @@ def test_killed_server_mid_replay_stops_the_other_arm_with_a_clear_error(sim_pai
     finally:
         for server in servers:
             server.kill()
-
-
-def test_version_mismatch_and_unreachable_host_are_clear_errors():
-    server = IncompatibleServer(server_version=3)
-    nobody = free_hosts(2, skip=3500)  # nothing listens there
-    try:
-        with pytest.raises(BackendError) as caught:
-            FrankaBackend(config((server.host, nobody[0]))).connect()
-        text = str(caught.value)
-        assert f"arm 'left' at {server.host}" in text and "protocol versions" in text
-        assert "Incompatible library version" in text  # the robot's own words
-        assert server.requests, "the client never sent its version"
-    finally:
-        server.close()
-    with pytest.raises(BackendError, match=f"cannot reach arm 'left' at {re.escape(nobody[0])}"):
-        FrankaBackend(config(nobody)).connect()

@@ -242,6 +242,7 @@ class Replay:
         """
         plan, backend = self.plan, self.backend
         backend.require_connected()
+        _require_rest(backend, plan.path.arms)
         current = backend.read_state()
         for row, arm in enumerate(plan.path.arms):
             off = float(np.linalg.norm(current.arms[arm].ee_position - plan.path.positions[row, 0]))
@@ -320,3 +321,29 @@ class Replay:
             max_deviation=watch.max_deviation,
             stop_latency=stop_latency,
         )
+
+
+#: Fastest an arm may move when a replay starts, m/s, and over how long that is measured, s.
+REST_SPEED = 0.01
+REST_WINDOW = 0.05
+
+
+def _require_rest(backend: Backend, arms: Sequence[int]) -> None:
+    """Raise :class:`SafetyError` unless the arms are at rest (nobody moves them, no motion)."""
+    backend.drain(timeout=0.0)
+    states: list[RobotState] = []
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline:
+        states += backend.drain(timeout=REST_WINDOW)
+        if len(states) >= 2 and states[-1].time - states[0].time >= REST_WINDOW:
+            break
+    if len(states) < 2 or states[-1].time <= states[0].time:
+        return  # too few states to tell; the start-position check still applies
+    dt = states[-1].time - states[0].time
+    for arm in arms:
+        speed = np.linalg.norm(states[-1].arms[arm].ee_position - states[0].arms[arm].ee_position)
+        if speed / dt > REST_SPEED:
+            raise SafetyError(
+                f"arm {arm} is moving ({speed / dt:.3f} m/s); let it come to rest (hands off "
+                "the arms) and start the replay again"
+            )

@@ -32,17 +32,20 @@ class _Other:
         self.states: collections.deque[ArmState] = collections.deque(maxlen=history)
         self.estimate: float | None = None
         self.offset = 0
+        self.observations = 0
 
     def observe(self, ref_ms: int) -> None:
         if not self.ms:
             return
         observed = float(self.ms[-1] - ref_ms)
+        self.observations += 1
         if self.estimate is None:
             self.estimate = observed
             self.offset = round(observed)
             return
-        self.estimate += RATE * (observed - self.estimate)
-        if abs(self.estimate - self.offset) > 1.0:
+        # The running mean at first, then an exponential average with time constant 1/RATE.
+        self.estimate += max(RATE, 1.0 / self.observations) * (observed - self.estimate)
+        if abs(self.estimate - self.offset) > 1.0 or self.observations <= 1 / RATE:
             self.offset = round(self.estimate)
 
     def pick(self, target: int) -> ArmState:
