@@ -206,6 +206,11 @@ class FrankaBackend(Backend):
         return state
 
     def drain(self, timeout: float = 0.1) -> list[RobotState]:
+        """Every paired state since the last call; see :meth:`Backend.drain`.
+
+        Waits until at least :data:`_NOTIFY_BATCH` states are there (5 ms at 1 kHz) or
+        ``timeout`` passed, then returns what there is; raises the recorded fault, if any.
+        """
         self.require_connected()
         with self._ready:
             if len(self._buffer) < _NOTIFY_BATCH and self._fault is None and timeout > 0:
