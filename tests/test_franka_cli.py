@@ -11,7 +11,8 @@ import pytest
 from dresscapture.calibration import load_calibration
 from dresscapture.cli import build_parser, main
 from dresscapture.cli.replay import KEYPOINTS
-from dresscapture.cli.robot import _calibrate
+from dresscapture.cli.robot import _calibrate, _keypoints
+from dresscapture.errors import GeometryError
 from dresscapture.policy import BimanualPolicy
 from dresscapture.replay import EndReason, Replay, SafetyLimits, plan_replay
 from dresscapture.robots.base import Mode
@@ -94,10 +95,44 @@ def test_robot_file_check_calibrate_recover_and_replay(sim_pair, tmp_path, capsy
 
     assert main(["robot", "recover", "--robots", str(robots), "--no-realtime"]) == 0
 
+    # Keypoints by touching, now in the calibrated world: a bent arm arm 0 can reach.
+    to_calibrated = calibration.base_poses[0] @ np.linalg.inv(base_pose(0))
+    person = {
+        "wrist": [0.33, 0.1, 0.80],
+        "elbow": [0.45, 0.1, 0.86],
+        "shoulder": [0.57, 0.1, 0.80],
+    }
+    targets = {
+        k: to_calibrated[:3, :3] @ np.array(p) + to_calibrated[:3, 3] for k, p in person.items()
+    }
+
+    def touch_keypoint(backend, keypoint: str) -> None:
+        backend.set_mode(Mode.HOLD)
+        wait_until_at_rest(backend)
+        t = targets[keypoint]
+        plan = plan_replay(np.stack([[t, t]]), backend.read_state(), backend.info.arms,
+                           SafetyLimits(), arms=(0,))  # fmt: skip
+        assert Replay(backend, plan).run().reason is EndReason.COMPLETED
+        backend.set_mode(Mode.GUIDING)
+
+    out = tmp_path / "touched.json"
+    args = build_parser().parse_args(
+        ["robot", "keypoints", "--robots", str(robots), "--no-realtime", "--out", str(out)]
+    )
+    assert _keypoints(args, wait=touch_keypoint) == 0
+    touched = json.loads(out.read_text())
+    for name in KEYPOINTS:
+        assert np.linalg.norm(np.array(touched[name]) - targets[name]) < 0.003
+    # Touching the same place three times is refused, and nothing is written.
+    again = tmp_path / "again.json"
+    args.out = again
+    with pytest.raises(GeometryError):
+        _keypoints(args, wait=lambda backend, name: None)
+    assert not again.exists()
+
     # Replay a generated path for a person whose keypoints are given in the calibrated world.
     policy = BimanualPolicy.train(synthetic_demonstrations(seed=0), seed=0, k_range=range(1, 5))
     policy_file = policy.save(tmp_path / "synthetic.policy")
-    to_calibrated = calibration.base_poses[0] @ np.linalg.inv(base_pose(0))
     keypoints = {
         name: (to_calibrated[:3, :3] @ point + to_calibrated[:3, 3]).tolist()
         for name, point in zip(KEYPOINTS, seated_arm(np.deg2rad(135.0)), strict=True)

@@ -5,12 +5,14 @@ Example::
     $ dresscapture robot init robots.json --hosts 172.16.0.2 172.16.1.2
     $ dresscapture robot check --robots robots.json
     $ dresscapture robot calibrate --robots robots.json     # touch 3 points with both arms
+    $ dresscapture robot keypoints --robots robots.json --out keypoints.json
     $ dresscapture robot recover --robots robots.json       # automatic error recovery
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import time
 from collections.abc import Callable
@@ -20,7 +22,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dresscapture.calibration import capture_points, save_calibration, three_point_calibration
+from dresscapture.calibration import (
+    capture_points,
+    save_calibration,
+    three_point_calibration,
+    touch,
+)
 from dresscapture.errors import BackendError
 from dresscapture.robots.base import Backend, Mode
 
@@ -126,6 +133,34 @@ def _calibrate(
     return 0
 
 
+def _keypoints(args: argparse.Namespace, wait: Callable[[Backend, str], None] | None = None) -> int:
+    """Touch wrist, elbow and shoulder with one arm; ``wait(backend, name)`` replaces Enter."""
+    from dresscapture.cli.replay import KEYPOINTS
+    from dresscapture.geometry import DressingFrame, elbow_angle
+
+    backend, robot_file = open_pair(args)
+    name_of = robot_file.config.arms[args.arm].name
+    points: dict[str, list[float]] = {}
+
+    def ask(_: Backend, keypoint: str) -> None:
+        input(f"hold the tool tip of arm {name_of!r} on the person's {keypoint}, press Enter ")
+
+    with backend:
+        backend.set_mode(Mode.GUIDING)
+        for keypoint in KEYPOINTS:
+            (wait or ask)(backend, keypoint)
+            world, _ = touch(backend, args.arm, robot_file.tool_offset)
+            points[keypoint] = world.tolist()
+            print(f"  {keypoint}: {np.round(world, 4).tolist()} m (world)")
+        backend.set_mode(Mode.HOLD)
+    wrist, elbow, shoulder = (np.array(points[k]) for k in KEYPOINTS)
+    DressingFrame.from_keypoints(wrist, elbow, shoulder)  # refuses degenerate keypoints
+    args.out.write_text(json.dumps(points, indent=2) + "\n")
+    angle = np.rad2deg(elbow_angle(wrist, elbow, shoulder))
+    print(f"wrote {args.out}: elbow angle {angle:.1f} deg")
+    return 0
+
+
 def _recover(args: argparse.Namespace) -> int:
     backend, _ = open_pair(args, require_calibration=False)
     with backend:
@@ -154,6 +189,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     add_robot_file_argument(calibrate)
     calibrate.set_defaults(func=_calibrate)
+
+    keypoints = actions.add_parser(
+        "keypoints", help="touch the person's wrist, elbow and shoulder with one arm"
+    )
+    add_robot_file_argument(keypoints)
+    keypoints.add_argument("--arm", type=int, choices=(0, 1), default=0, help="touching arm")
+    keypoints.add_argument("--out", type=Path, default=Path("keypoints.json"))
+    keypoints.set_defaults(func=_keypoints)
 
     recover = actions.add_parser("recover", help="automatic error recovery (after a reflex)")
     add_robot_file_argument(recover)
