@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -10,14 +11,15 @@ import pytest
 from dresscapture.calibration import load_calibration
 from dresscapture.cli import build_parser, main
 from dresscapture.cli.replay import KEYPOINTS
-from dresscapture.cli.robot import _calibrate
+from dresscapture.cli.robot import _calibrate, _keypoints
+from dresscapture.errors import GeometryError
 from dresscapture.policy import BimanualPolicy
 from dresscapture.replay import EndReason, Replay, SafetyLimits, plan_replay
 from dresscapture.robots.base import Mode
 from dresscapture.synthetic import seated_arm, synthetic_demonstrations
-from tests.franka_servers import PAIR_HOSTS, SimProcess, base_pose
+from tests.franka_servers import SimProcess, base_pose
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = [pytest.mark.franky_sim, pytest.mark.timeout(180)]
 
 #: Three marks both simulated arms can reach, in the world of the synthetic person.
 MARKS = np.array([[0.33, 0.075, 0.80], [0.57, 0.075, 0.80], [0.45, 0.075, 0.97]])
@@ -25,12 +27,27 @@ MARKS = np.array([[0.33, 0.075, 0.80], [0.57, 0.075, 0.80], [0.45, 0.075, 0.97]]
 
 @pytest.fixture(scope="module")
 def sim_pair():
-    server = SimProcess(PAIR_HOSTS)
+    server = SimProcess(count=2)
     server.start()
     try:
         yield server
     finally:
         server.kill()
+
+
+def wait_until_at_rest(backend, timeout: float = 5.0) -> None:
+    """Until both end effectors moved less than 0.1 mm over 50 ms."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        before = backend.read_state()
+        time.sleep(0.05)
+        after = backend.read_state()
+        moved = [
+            np.linalg.norm(after.arms[a].ee_position - before.arms[a].ee_position) for a in (0, 1)
+        ]
+        if max(moved) < 1e-4:
+            return
+    raise AssertionError("the simulated arms did not come to rest")
 
 
 def move_to_mark(backend, point: int, arm: int) -> None:
@@ -41,9 +58,10 @@ def move_to_mark(backend, point: int, arm: int) -> None:
     inv = np.linalg.inv(base_pose(arm))
     target = inv[:3, :3] @ MARKS[point] + inv[:3, 3]
     backend.set_mode(Mode.HOLD)
+    wait_until_at_rest(backend)
     plan = plan_replay(
         np.stack([[target, target]]), backend.read_state(), backend.info.arms,
-        SafetyLimits(speed_cap=0.25), arms=(arm,),
+        SafetyLimits(), arms=(arm,),
     )  # fmt: skip
     assert Replay(backend, plan).run().reason is EndReason.COMPLETED
     backend.set_mode(Mode.GUIDING)
@@ -51,9 +69,9 @@ def move_to_mark(backend, point: int, arm: int) -> None:
 
 def test_robot_file_check_calibrate_recover_and_replay(sim_pair, tmp_path, capsys):
     robots = tmp_path / "robots.json"
-    assert main(["robot", "init", str(robots), "--hosts", *PAIR_HOSTS]) == 0
+    assert main(["robot", "init", str(robots), "--hosts", *sim_pair.hosts]) == 0
     assert main(["robot", "init", str(robots)]) == 2  # never overwrites
-    assert json.loads(robots.read_text())["arms"][1]["host"] == PAIR_HOSTS[1]
+    assert json.loads(robots.read_text())["arms"][1]["host"] == sim_pair.hosts[1]
     capsys.readouterr()
 
     assert main(["robot", "check", "--robots", str(robots), "--no-realtime"]) == 0
@@ -77,10 +95,44 @@ def test_robot_file_check_calibrate_recover_and_replay(sim_pair, tmp_path, capsy
 
     assert main(["robot", "recover", "--robots", str(robots), "--no-realtime"]) == 0
 
+    # Keypoints by touching, now in the calibrated world: a bent arm arm 0 can reach.
+    to_calibrated = calibration.base_poses[0] @ np.linalg.inv(base_pose(0))
+    person = {
+        "wrist": [0.33, 0.1, 0.80],
+        "elbow": [0.45, 0.1, 0.86],
+        "shoulder": [0.57, 0.1, 0.80],
+    }
+    targets = {
+        k: to_calibrated[:3, :3] @ np.array(p) + to_calibrated[:3, 3] for k, p in person.items()
+    }
+
+    def touch_keypoint(backend, keypoint: str) -> None:
+        backend.set_mode(Mode.HOLD)
+        wait_until_at_rest(backend)
+        t = targets[keypoint]
+        plan = plan_replay(np.stack([[t, t]]), backend.read_state(), backend.info.arms,
+                           SafetyLimits(), arms=(0,))  # fmt: skip
+        assert Replay(backend, plan).run().reason is EndReason.COMPLETED
+        backend.set_mode(Mode.GUIDING)
+
+    out = tmp_path / "touched.json"
+    args = build_parser().parse_args(
+        ["robot", "keypoints", "--robots", str(robots), "--no-realtime", "--out", str(out)]
+    )
+    assert _keypoints(args, wait=touch_keypoint) == 0
+    touched = json.loads(out.read_text())
+    for name in KEYPOINTS:
+        assert np.linalg.norm(np.array(touched[name]) - targets[name]) < 0.003
+    # Touching the same place three times is refused, and nothing is written.
+    again = tmp_path / "again.json"
+    args.out = again
+    with pytest.raises(GeometryError):
+        _keypoints(args, wait=lambda backend, name: None)
+    assert not again.exists()
+
     # Replay a generated path for a person whose keypoints are given in the calibrated world.
     policy = BimanualPolicy.train(synthetic_demonstrations(seed=0), seed=0, k_range=range(1, 5))
     policy_file = policy.save(tmp_path / "synthetic.policy")
-    to_calibrated = calibration.base_poses[0] @ np.linalg.inv(base_pose(0))
     keypoints = {
         name: (to_calibrated[:3, :3] @ point + to_calibrated[:3, 3]).tolist()
         for name, point in zip(KEYPOINTS, seated_arm(np.deg2rad(135.0)), strict=True)
