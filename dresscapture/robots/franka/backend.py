@@ -2,7 +2,8 @@
 
 Each arm is addressed by its own host (:class:`FrankaArmConfig`). States of both arms are merged
 into one :class:`RobotState` per control cycle of arm 0: ``seq`` is arm 0's robot clock in
-milliseconds since ``connect()``, arm 1 contributes its newest state of that moment.
+milliseconds since ``connect()``; arm 1 contributes its state of the same instant by its own
+clock (:mod:`~dresscapture.robots.franka.pairing`).
 
 A fault on either arm — a reflex, an error the robot reports, or no state for
 ``stall_timeout`` — stops the other arm at once, and :meth:`drain` raises it as
@@ -10,7 +11,7 @@ A fault on either arm — a reflex, an error the robot reports, or no state for
 
 Example::
 
-    with FrankaBackend(FrankaConfig.from_file("robots.json")) as robot:
+    with FrankaBackend(load_robot_file("robots.json").config) as robot:
         robot.set_mode(Mode.GUIDING)
         states = robot.drain(timeout=0.1)
 """
@@ -84,12 +85,8 @@ class FrankaBackend(Backend):
 
     @property
     def info(self) -> BackendInfo:
-        arms = tuple(
-            ArmInfo(
-                name=a.name, base_pose=a.base_pose, version=f"franky {messages.franky_version()}"
-            )
-            for a in self.config.arms
-        )
+        # franky reports no robot server or firmware version; the library is recorded below.
+        arms = tuple(ArmInfo(name=a.name, base_pose=a.base_pose) for a in self.config.arms)
         extra = {f"arm{i}.host": a.host for i, a in enumerate(self.config.arms)}
         extra.update({f"arm{i}.guiding": a.guiding for i, a in enumerate(self.config.arms)})
         return BackendInfo(
@@ -115,6 +112,8 @@ class FrankaBackend(Backend):
             return
         self._fault = None
         self._buffer.clear()
+        self._pairing = StatePairing(len(self._arms))
+        self._newest_state = None
         self._saved_switch = sys.getswitchinterval()
         wanted = self.config.switch_interval
         if wanted is not None and wanted < self._saved_switch:
@@ -137,7 +136,6 @@ class FrankaBackend(Backend):
             priority=self.config.reader_priority + 1,
             raise_priority=raise_scheduling,
         )
-        self._pairing = StatePairing(len(self._arms))
         self._connected = True
         self._mode = Mode.IDLE
         _log.info("connected to %s", ", ".join(f"{a.name} ({a.host})" for a in self._arms))
@@ -177,6 +175,7 @@ class FrankaBackend(Backend):
                 self._ready.notify_all()
 
     def _on_fault(self, index: int, error: BackendError) -> None:
+        """Record the first fault (arm ``index``'s) and halt every other arm."""
         with self._ready:
             first = self._fault is None
             if first:
