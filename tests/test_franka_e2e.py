@@ -100,6 +100,7 @@ def test_zero_torque_guiding_streams_10_s_without_gaps(robot):
     seqs: list[int] = []
     last = first
     while not seqs or seqs[-1] - seqs[0] < 10_000:
+        time.sleep(0.02)  # drained every 20 ms, as a recording loop does
         states = robot.drain(timeout=0.1)
         seqs += [s.seq for s in states]
         last = states[-1] if states else last
