@@ -18,7 +18,7 @@ from dresscapture.replay import (
     plan_replay,
     timing,
 )
-from dresscapture.replay.runner import _Watch
+from dresscapture.replay.watch import Watch
 from dresscapture.robots.base import ArmInfo, ArmState, RobotState
 
 KIN = ArmKinematics.fr3()
@@ -211,14 +211,14 @@ def test_guard_stops_outside_the_band_and_tolerates_inside():
     limits = SafetyLimits(guard_sigmas=2.0, guard_margin=0.02)
     offset = np.array([[0.05, 0.0, 0.0], [0.0, 0.0, 0.0]])  # arm 0 pushed 5 cm off its plane
     narrow = plan_replay(path, state, INFOS, limits, kinematics=KIN)
-    watch = _Watch(narrow)
+    watch = Watch(narrow)
     verdict = _first_verdict(watch, _states_along(narrow, offset))
     assert verdict is not None and verdict[0] is EndReason.GUARD and "arm 0" in verdict[1]
     # With a 2 cm standard deviation along the push it stays within 2 sigma + 2 cm.
     cov = np.zeros((2, 60, 3, 3))
     cov[:, :, 0, 0] = 0.02**2
     wide = plan_replay(path, state, INFOS, limits, covariances=cov, kinematics=KIN)
-    watch = _Watch(wide)
+    watch = Watch(wide)
     assert _first_verdict(watch, _states_along(wide, offset)) is None
     assert watch.max_deviation[0] == pytest.approx(0.05, abs=1e-6)
     # The windowed speed measures the plan's peak on arm 1 and plan + drift on arm 0.
@@ -231,7 +231,7 @@ def test_watch_stops_on_overspeed_and_workspace_exit():
     path = arc_path(state, n=60)
     plan = plan_replay(path, state, INFOS, SafetyLimits(speed_cap=0.05), kinematics=KIN)
     # Played back twice as fast as planned: 0.08 m/s measured against a 0.05 m/s cap.
-    verdict = _first_verdict(_Watch(plan), _states_along(plan, np.zeros((2, 3)), speed_scale=0.5))
+    verdict = _first_verdict(Watch(plan), _states_along(plan, np.zeros((2, 3)), speed_scale=0.5))
     assert verdict is not None and verdict[0] is EndReason.SPEED
     box = Workspace.around(path.reshape(-1, 3), 0.03)
     out = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -0.06]])
@@ -240,7 +240,7 @@ def test_watch_stops_on_overspeed_and_workspace_exit():
         workspace=box, guard_margin=1.0, speed_cap=0.25, planning_fraction=0.32
     )
     boxed = plan_replay(path, state, INFOS, limits_guardless, kinematics=KIN)
-    verdict = _first_verdict(_Watch(boxed), _states_along(boxed, out))
+    verdict = _first_verdict(Watch(boxed), _states_along(boxed, out))
     assert verdict is not None and verdict[0] is EndReason.WORKSPACE and "arm 1" in verdict[1]
 
 
@@ -248,6 +248,6 @@ def test_guard_tolerates_lagging_behind_the_schedule_on_the_path():
     state = robot_state()
     plan = plan_replay(arc_path(state, n=60), state, INFOS, SafetyLimits(), kinematics=KIN)
     # 0.3 s behind schedule (~2 cm at this speed) but on the path: not a guard stop.
-    watch = _Watch(plan)
+    watch = Watch(plan)
     assert _first_verdict(watch, _states_along(plan, np.zeros((2, 3)), delay=0.3)) is None
     assert watch.max_deviation.max() < 0.002

@@ -5,9 +5,11 @@
 * :mod:`~dresscapture.replay.timing` — one shared, jerk-limited time law for all arms (Ruckig).
 * :mod:`~dresscapture.replay.planning` — :func:`plan_replay`: approach, IK on the FR3 model,
   joint-limit / joint-velocity / workspace checks, and the :class:`Preview` (dry run).
-* :mod:`~dresscapture.replay.runner` — :class:`Replay`: executes a plan, watches the measured end
-  effectors (band, workspace, speed), stops both arms on any violation, returns a
-  :class:`ReplayResult` (what ran, peak speed, why it ended).
+* :mod:`~dresscapture.replay.watch` — the per-state checks of a running replay: the measured end
+  effectors against the guard band around the planned path, the workspace and the speed cap.
+* :mod:`~dresscapture.replay.runner` — :class:`Replay`: executes a plan, stops both arms on any
+  violation, a robot error or :meth:`Replay.stop`, returns a :class:`ReplayResult` (what ran,
+  measured peak speed, why it ended).
 
 Example::
 
