@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dresscapture.robots.sim import SimBackend, SimConfig
 
 from dresscapture.capture import CaptureConfig, Recorder
 from dresscapture.metrics import as_percent
 from dresscapture.robots.base import Mode
-from dresscapture.robots.sim import SimBackend, SimConfig
+from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.reader import read_session
-from dresscapture.session.records import Garment, KeypointSet, TrialInfo
+from dresscapture.session.records import Garment, TrialInfo
 from dresscapture.session.store import SessionStore
 from ui.app import make_application
 from ui.backends import BackendChoice
@@ -57,6 +58,8 @@ def test_the_whole_loop_on_the_twin(qtbot, twin_store):
     _wait(qtbot, lambda: window.backend is not None, 60)
     assert window.status.connection.text() == "● MuJoCo twin connected"
     record = window.record
+    _wait(qtbot, lambda: record.scene.frames_shown >= 2, 60)  # the twin is drawn
+    record.scene.hide()  # from here on the physics gets the CPU the renderer would take
 
     # Record: the expert touches the keypoints (the recorder confirms them), then dresses.
     record.panel.expert.setChecked(True)
@@ -108,6 +111,7 @@ def test_the_whole_loop_on_the_twin(qtbot, twin_store):
     # Replay: preview over the demonstrations, run both arms, see the measured effectiveness.
     window.tabs.setCurrentWidget(window.replay)
     replay = window.replay
+    replay.scene.hide()
     _wait(qtbot, lambda: replay.run_button.isEnabled(), 10)
     replay.dual.setChecked(True)
     replay.speed.setValue(0.2)  # m/s, under the 0.25 m/s hard maximum: a shorter run

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import time
 
 import numpy as np
 import pytest
 
 from dresscapture.capture import Recorder
-from dresscapture.robots.base import Gripper, Mode
+from dresscapture.robots.base import Mode
 from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
-from dresscapture.robots.synthetic_driver import SyntheticDresser
+from dresscapture.robots.synthetic_driver import SyntheticDresser, synthetic_posture
+from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.reader import read_session
 from dresscapture.session.records import Garment, TrialInfo
 from dresscapture.session.store import SessionStore
@@ -19,16 +21,22 @@ from ui.session_browser import SessionBrowser
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """A store with one short synthetic demonstration (tight) and one truncated copy of it."""
+    """A store with one short synthetic recording (tight; keypoints given, arms guided by the
+    synthetic dresser's sweep) and one truncated copy of it."""
     store = SessionStore(tmp_path_factory.mktemp("store"))
     trial = TrialInfo(garment=Garment(kind="tight", armscye_circumference=0.45), operator="test")
+    posture = synthetic_posture(1)
+    keypoints = KeypointSet.from_points(*posture, "scripted")
     with SyntheticBackend(SyntheticConfig(seed=1)) as robot:
-        for arm in range(2):
-            robot.gripper(arm, Gripper.GRASP)
         robot.set_mode(Mode.GUIDING)
-        driver = SyntheticDresser.for_seed(1, demo_duration=1.0)
-        with Recorder(robot, store, trial=trial, driver=driver) as recorder:
-            assert recorder.wait(timeout=60)
+        with Recorder(robot, store, trial=trial, keypoints=keypoints) as recorder:
+            dresser = SyntheticDresser(*posture)
+            start = robot.read_state().time
+            while robot.read_state().time - start < 1.5:
+                s = min(1.0, (robot.read_state().time - start) / 1.5)
+                path = dresser.path(s)[0]
+                robot.guide({0: path[0], 1: path[1]})
+                time.sleep(0.01)
     result = recorder.result
     broken = store.root / "20000101T000000Z-broken.mcap"
     data = result.path.read_bytes()

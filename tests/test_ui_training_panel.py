@@ -20,8 +20,8 @@ DEMOS = synthetic_demonstrations((121.0, 130.0, 139.0, 148.0), seed=3)
 def _train(progress, cancel, held_out):
     policy = BimanualPolicy.train(
         DEMOS,
-        k_range=range(1, 6),
-        n_resample=80,
+        k_range=range(1, 5),
+        n_resample=60,
         workers=1,
         held_out=held_out,
         progress=progress,

@@ -19,9 +19,8 @@ from PySide6 import QtCore, QtGui, QtWidgets
 from dresscapture.robots.base import Backend
 from dresscapture.session.live import CaptureStatus
 from dresscapture.session.store import SessionStore
-from ui import backends
+from ui import backends, policy_files
 from ui.backends import BackendChoice
-from ui import policy_files
 from ui.error_banner import ErrorBanner
 from ui.record_page import RecordPage
 from ui.replay_panel import ReplayPanel
@@ -57,6 +56,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.store = SessionStore(config.store)
         self._connecting: Task | None = None
         self._policy_task: Task | None = None
+        self._warm_task: Task | None = None
 
         self.errors = ErrorBanner()
         self.record = RecordPage()
@@ -102,6 +102,21 @@ class MainWindow(QtWidgets.QMainWindow):
         self.sessions.refresh()
         self._load_policy()
         self._connect(self.config.backend)
+        self._warm_up_training()
+
+    def _warm_up_training(self) -> None:
+        """Start the training worker processes now, so the first retrain does not wait for
+        them (the core's :func:`~dresscapture.learning.sweep.warm_up`)."""
+
+        def work(report: Report, cancel: threading.Event) -> None:
+            from dresscapture.learning.sweep import warm_up
+
+            warm_up()
+
+        task = Task("warm up training", work, self)
+        task.failed.connect(lambda m: _log.warning("training workers did not start early: %s", m))
+        self._warm_task = task
+        task.start()
 
     def _load_policy(self) -> None:
         store = self.store

@@ -74,7 +74,13 @@ def trainer(
         output = new_policy_path(store)
         output.parent.mkdir(parents=True, exist_ok=True)
         run = train_from_store(
-            store, output, seed=seed, progress=progress, cancel=cancel, held_out=held_out
+            store,
+            output,
+            seed=seed,
+            on_session=lambda session_id: progress(f"read {session_id}", 0.0),
+            progress=progress,
+            cancel=cancel,
+            held_out=held_out,
         )
         policy: BimanualPolicy = run.policy
         return TrainingOutcome(policy, demonstrations_of(store, run.sessions), run.output)

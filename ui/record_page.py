@@ -12,8 +12,9 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from dresscapture.capture import RecordingResult
 from dresscapture.robots.base import Backend, Driver
+from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.live import CaptureStatus
-from dresscapture.session.records import EndReason, EventKind, Garment, KeypointSet, TrialInfo
+from dresscapture.session.records import EndReason, EventKind, Garment, TrialInfo
 from dresscapture.session.store import SessionStore
 from ui import backends
 from ui.keypoint_wizard import KeypointWizard

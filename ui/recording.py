@@ -19,8 +19,9 @@ from PySide6 import QtCore
 
 from dresscapture.capture import CaptureConfig, Recorder, RecordingResult
 from dresscapture.robots.base import Backend, Driver
+from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.live import CaptureState, CaptureStatus, LiveUpdate
-from dresscapture.session.records import EndReason, EventKind, KeypointSet, TrialInfo
+from dresscapture.session.records import EndReason, EventKind, TrialInfo
 from dresscapture.session.store import SessionStore
 from ui.ring_buffer import RingBuffer
 from ui.tasks import Report, Task

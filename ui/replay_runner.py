@@ -216,7 +216,8 @@ class ReplayRunner:
         backend = self.backend
         if not self.is_twin or backend is None:
             return None, False
-        from dresscapture.sim.trial import SETTLE, Keypoints as TrialKeypoints, outcome
+        from dresscapture.sim.trial import SETTLE, outcome
+        from dresscapture.sim.trial import Keypoints as TrialKeypoints
 
         report(0.9, "letting the garment settle")
         backend.run_for(SETTLE)  # type: ignore[attr-defined]

@@ -1,0 +1,156 @@
+"""The whole app on the MuJoCo twin: keypoints, an expert demonstration, annotation, retraining,
+replay — asserting on what the widgets show. And closing mid-recording loses nothing."""
+
+from __future__ import annotations
+
+import time
+import numpy as np
+import pytest
+from dresscapture.robots.sim import SimBackend, SimConfig
+
+from dresscapture.capture import CaptureConfig, Recorder
+from dresscapture.metrics import as_percent
+from dresscapture.robots.base import Mode
+from dresscapture.session.keypoints import KeypointSet
+from dresscapture.session.reader import read_session
+from dresscapture.session.records import Garment, TrialInfo
+from dresscapture.session.store import SessionStore
+from ui.app import make_application
+from ui.backends import BackendChoice
+from ui.main_window import AppConfig, MainWindow
+from ui.twin_expert import TwinExpert
+
+TIGHT = Garment(kind="tight", armscye_circumference=0.45)
+
+
+@pytest.fixture(scope="module")
+def twin_store(tmp_path_factory):
+    """A store with two expert demonstrations recorded on the twin at other elbow angles (the
+    subject's keypoints given, not touched, to keep the suite short)."""
+    store = SessionStore(tmp_path_factory.mktemp("twin-store"))
+    for seed, psi in ((1, 124.0), (2, 146.0)):
+        with SimBackend(SimConfig.posture(psi, realtime=False, seed=seed)) as robot:
+            robot.set_mode(Mode.GUIDING)
+            keypoints = KeypointSet.from_points(*robot.subject_keypoints(), "scripted")
+            driver = TwinExpert(robot, seed=seed, touch=False)
+            recorder = Recorder(
+                robot, store, trial=TrialInfo(garment=TIGHT), driver=driver, keypoints=keypoints,
+                config=CaptureConfig(),
+            )  # fmt: skip
+            with recorder:
+                assert recorder.wait(timeout=300)
+    return store
+
+
+def _wait(qtbot, condition, timeout_s):
+    qtbot.waitUntil(condition, timeout=int(timeout_s * 1000))
+
+
+def test_the_whole_loop_on_the_twin(qtbot, twin_store):
+    T0 = time.time()
+    make_application()
+    window = MainWindow(
+        AppConfig(
+            backend=BackendChoice(kind="sim", psi_deg=135.0, realtime=False), store=twin_store.root
+        )
+    )
+    qtbot.addWidget(window)
+    window.show()
+    window.start()
+    _wait(qtbot, lambda: window.backend is not None, 60)
+    assert window.status.connection.text() == "● MuJoCo twin connected"
+    record = window.record
+    _wait(qtbot, lambda: record.scene.frames_shown >= 2, 60)  # the twin is drawn
+    record.scene.hide()  # from here on the physics gets the CPU the renderer would take
+
+    print("STAGE before # Record:", round(time.time() - T0, 1), flush=True)
+    # Record: the expert touches the keypoints (the recorder confirms them), then dresses.
+    record.panel.expert.setChecked(True)
+    with qtbot.waitSignal(record.recorded, timeout=300_000) as recorded:
+        record.panel.start_button.click()
+    result = recorded.args[0]
+    assert not window.errors.isVisible(), window.errors.message
+    session = read_session(result.path)
+    keypoints = session.summary.keypoints
+    assert keypoints is not None and keypoints.wrist.method == "end_effector"
+    assert record.wizard.psi_label.text() == f"ψ = {np.rad2deg(keypoints.psi):.1f}°"
+    assert abs(np.rad2deg(keypoints.psi) - 135.0) < 3.0  # touched, not given: a few mm off
+    counts = record.live.point_counts()
+    assert len(set(counts)) == 1 and 1000 < counts[0] <= record.live.buffer.capacity
+    assert counts[0] == min(record.live.buffer.total, record.live.buffer.capacity)
+
+    print("STAGE before # Sessions:", round(time.time() - T0, 1), flush=True)
+    # Sessions: the new trial's curves hold every recorded sample; annotate it.
+    window.tabs.setCurrentWidget(window.sessions)
+    browser = window.sessions
+    _wait(qtbot, lambda: browser.model.row_of(result.session_id) is not None, 20)
+    with qtbot.waitSignal(browser.opened, timeout=20_000):
+        browser.select(result.session_id)
+    assert browser.curves.point_counts() == [len(session.arms[0])] * 6
+    form = browser.annotation
+    form.outcome.setCurrentIndex(form.outcome.findData("success"))
+    form.notes.setPlainText("expert demonstration, recorded in the app")
+    with qtbot.waitSignal(browser.listed, timeout=20_000):
+        form.save_button.click()
+    entry = twin_store.entry(result.session_id)
+    assert entry.outcome == "success" and entry.notes.startswith("expert demonstration")
+
+    print("STAGE before # Training:", round(time.time() - T0, 1), flush=True)
+    # Training: one click; one BIC point per K tried, the chosen K marked.
+    window.tabs.setCurrentWidget(window.training)
+    panel = window.training
+    panel.held_out.setChecked(False)
+    with qtbot.waitSignal(panel.policy_changed, timeout=300_000) as trained:
+        panel.train_button.click()
+    outcome = trained.args[0]
+    assert outcome.path is not None and outcome.path.is_file()
+    names = {d.name for d in outcome.policy.report.demonstrations}
+    assert result.session_id in names and len(names) == 3
+    for model, curve, line in zip(
+        outcome.policy.report.models, panel.bic.bic_curves, panel.bic.chosen_lines, strict=True
+    ):
+        ks, _ = curve.getData()
+        assert list(ks) == sorted(model.bic)
+        assert line.value() == model.chosen_k
+
+    print("STAGE before # Replay:", round(time.time() - T0, 1), flush=True)
+    # Replay: preview over the demonstrations, run both arms, see the measured effectiveness.
+    window.tabs.setCurrentWidget(window.replay)
+    replay = window.replay
+    replay.scene.hide()
+    _wait(qtbot, lambda: replay.run_button.isEnabled(), 10)
+    replay.dual.setChecked(True)
+    replay.speed.setValue(0.2)  # m/s, under the 0.25 m/s hard maximum: a shorter run
+    preview = replay.make_preview()
+    assert preview is not None and preview.path.n_arms == 2
+    assert len(replay.plots.mean_curves) == 5
+    with qtbot.waitSignal(replay.finished, timeout=300_000) as finished:
+        replay.run_button.click()
+        assert replay.stop_button.isEnabled()
+    trial = finished.args[0]
+    assert not window.errors.isVisible(), window.errors.message
+    assert trial.effectiveness is not None and np.isfinite(trial.effectiveness)
+    assert replay.effectiveness.text() == as_percent(trial.effectiveness)
+    assert trial.replay.peak_speed.max() <= preview.speed_cap
+    print("STAGE before window.close", round(time.time() - T0, 1), flush=True)
+    window.close()
+    assert window.backend is None
+
+
+def test_closing_mid_recording_keeps_every_sample(qtbot, tmp_path):
+    make_application()
+    window = MainWindow(AppConfig(backend=BackendChoice(kind="synthetic"), store=tmp_path))
+    qtbot.addWidget(window)
+    window.show()
+    window.start()
+    _wait(qtbot, lambda: window.backend is not None, 30)
+    window.record.panel.teleop.setChecked(True)
+    with qtbot.waitSignal(window.record.link.started, timeout=30_000):
+        window.record.panel.start_button.click()
+    _wait(qtbot, lambda: (window.record.link.recorder.status().written or 0) > 500, 30)
+    path = window.record.link.recorder.path
+    window.close()  # as the window manager's close button does
+    session = read_session(path)
+    assert session.summary.stats is not None  # closed properly, not left for recovery
+    assert session.summary.stats.ended.value == "stopped"
+    assert len(session.arms[0]) == session.summary.stats.samples > 500
