@@ -214,15 +214,14 @@ class ArmKinematics:
         rng = np.random.default_rng(seed)
         best: tuple[float, FloatArray] = (np.inf, q0)
         for attempt in range(attempts):
-            start = (
-                q0
-                if attempt == 0
-                else np.clip(
-                    q0 + rng.normal(scale=0.4 * attempt / attempts + 0.2, size=7),
-                    self.lower,
-                    self.upper,
-                )
-            )
+            if attempt == 0:
+                start = q0
+            elif attempt == 1 and not position_only:
+                # Reach the position first, then turn: escapes most orientation local minima.
+                start = self._solve(goal, q0, True, tolerance, rotation_tolerance, max_iterations)
+            else:
+                spread = 0.2 + 0.8 * attempt / attempts
+                start = np.clip(q0 + rng.normal(scale=spread, size=7), self.lower, self.upper)
             q = self._solve(
                 goal, start, position_only, tolerance, rotation_tolerance, max_iterations
             )

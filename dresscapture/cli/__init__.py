@@ -23,7 +23,7 @@ from dresscapture import __version__
 from dresscapture.errors import DresscaptureError
 
 # Explicit, ordered list of the command modules (no import-time registration side effects).
-_COMMAND_MODULES = ("dresscapture.cli.demo",)
+_COMMAND_MODULES = ("dresscapture.cli.demo", "dresscapture.cli.evaluate")
 
 
 def build_parser() -> argparse.ArgumentParser:

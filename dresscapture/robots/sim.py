@@ -1,0 +1,434 @@
+"""The MuJoCo twin as a robot backend: two simulated FR3 arms, a subject and a garment.
+
+A physics thread steps :class:`dresscapture.sim.twin.Twin` one control cycle (2 ms) at a time,
+paced at real time (``SimConfig.realtime``) or free-running. Every cycle's state is buffered for
+:meth:`SimBackend.drain`. Commands (mode switches, guiding targets, paths, stop) take effect at
+the next cycle: they are applied between two steps under the same lock.
+
+Free-running, the simulation never runs more than ``SimConfig.free_lead`` seconds of states
+ahead of the reader: it advances as fast as states are drained (so a recording loses nothing and
+a driver's targets never lag), and on its own while a blocking call (:meth:`gripper`,
+:meth:`run_for`) waits.
+
+Example::
+
+    config = SimConfig.posture(psi_deg=135.0, garment="tight", realtime=False)
+    with SimBackend(config) as robot:
+        robot.set_mode(Mode.GUIDING)
+        robot.guide({0: robot.read_state().arms[0].ee_position + [0, 0, 0.05]})
+        states = robot.drain(timeout=0.5)
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TypeVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dresscapture import __version__
+from dresscapture.errors import BackendError
+from dresscapture.robots.base import (
+    N_ARMS,
+    ArmInfo,
+    Backend,
+    BackendInfo,
+    GarmentState,
+    Gripper,
+    Mode,
+    RobotState,
+    TimedPath,
+)
+from dresscapture.sim.control import ImpedanceGains
+from dresscapture.sim.garment import GarmentSpec
+from dresscapture.sim.scene import TIMESTEP, Scene, SceneConfig, build_scene
+from dresscapture.sim.subject import SceneConfigError, SubjectArm
+from dresscapture.sim.twin import Twin, TwinSnapshot
+
+FloatArray = NDArray[np.float64]
+T = TypeVar("T")
+
+_log = logging.getLogger(__name__)
+
+#: Farthest a path may start from where its arm is, m.
+PATH_START_TOLERANCE = 0.03
+#: States kept for drain() before the oldest are dropped, s of simulated time.
+BUFFER_SECONDS = 20.0
+#: Operator-facing names of arm 0 and arm 1.
+ARM_NAMES = ("right", "left")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """What the twin simulates and how fast.
+
+    Attributes
+    ----------
+    subject : SubjectArm
+        The subject's arm: elbow angle ``psi`` (rad, 110°–160°), lengths, circumferences (the
+        upper arm's is the paper's 0.30 m by default) and shoulder pose.
+    garment : GarmentSpec
+        The garment (``GarmentSpec.tight()``: 45 cm armscye; ``.loose()``: 55 cm).
+    realtime : bool
+        Pace the physics at wall-clock time (the app); False runs as fast as it is read.
+    free_lead : float
+        Free-running only: how far the simulation may run ahead of the reader, s.
+    seed : int
+        Seeds the garment's placement on the hand (a few degrees and millimetres).
+    gains : ImpedanceGains
+        The arms' Cartesian impedance.
+    solver_iterations : int
+        Constraint-solver iterations per step.
+    """
+
+    subject: SubjectArm = field(default_factory=lambda: SubjectArm(psi=float(np.deg2rad(135.0))))
+    garment: GarmentSpec = field(default_factory=GarmentSpec.tight)
+    realtime: bool = True
+    free_lead: float = 0.02
+    seed: int = 0
+    gains: ImpedanceGains = field(default_factory=ImpedanceGains)
+    solver_iterations: int = 500
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.subject, SubjectArm):
+            raise SceneConfigError("subject must be a SubjectArm")
+        if not isinstance(self.garment, GarmentSpec):
+            raise SceneConfigError("garment must be a GarmentSpec (GarmentSpec.tight()/.loose())")
+        if not TIMESTEP <= self.free_lead <= 1.0:
+            raise SceneConfigError(f"free_lead must lie in {TIMESTEP}–1.0 s")
+
+    @classmethod
+    def posture(
+        cls,
+        psi_deg: float,
+        garment: str = "tight",
+        *,
+        realtime: bool = True,
+        seed: int = 0,
+        **subject: float,
+    ) -> SimConfig:
+        """Config for an elbow angle in degrees and a garment name (``"tight"``/``"loose"``);
+        extra keyword arguments set :class:`SubjectArm` fields."""
+        arm = SubjectArm(psi=float(np.deg2rad(psi_deg)), **subject)  # type: ignore[arg-type]
+        return cls(subject=arm, garment=GarmentSpec.named(garment), realtime=realtime, seed=seed)
+
+    def scene_config(self) -> SceneConfig:
+        """The scene this config describes."""
+        return SceneConfig(
+            subject=self.subject, garment=self.garment, solver_iterations=self.solver_iterations
+        )
+
+
+class SimBackend(Backend):
+    """The MuJoCo twin behind the backend protocol (see the module docstring)."""
+
+    def __init__(self, config: SimConfig | None = None) -> None:
+        self.config = config or SimConfig()
+        self._scene: Scene = build_scene(self.config.scene_config())
+        self._twin: Twin | None = None
+        self._lock = threading.Lock()
+        self._new_state = threading.Condition(self._lock)
+        self._buffer: collections.deque[RobotState] = collections.deque(
+            maxlen=int(BUFFER_SECONDS / TIMESTEP)
+        )
+        self._latest: RobotState | None = None
+        self._thread: threading.Thread | None = None
+        self._running = False
+        self._error: BaseException | None = None
+        self._error_reported = False
+        self._mode = Mode.IDLE
+        self._unblocked = 0  # blocking calls waiting for the physics to advance
+        self._info = self._make_info()
+
+    def _make_info(self) -> BackendInfo:
+        import mujoco
+
+        subject = self.config.subject
+        arms = tuple(
+            ArmInfo(name=ARM_NAMES[k], base_pose=self._scene.arms[k].base_pose, version=__version__)
+            for k in range(N_ARMS)
+        )
+        return BackendInfo(
+            kind="sim",
+            control_rate_hz=1.0 / TIMESTEP,
+            arms=arms,
+            library=f"mujoco {mujoco.__version__}",
+            can_guide_by_targets=True,
+            extra={
+                "garment": self.config.garment.name,
+                "armscye_circumference_m": f"{self.config.garment.armscye_circumference:.3f}",
+                "psi_deg": f"{np.rad2deg(subject.psi):.2f}",
+                "arm_circumference_m": f"{subject.arm_circumference:.3f}",
+                "realtime": str(self.config.realtime),
+                "seed": str(self.config.seed),
+            },
+        )
+
+    # -- protocol: connection ----------------------------------------------------------------
+    @property
+    def info(self) -> BackendInfo:
+        return self._info
+
+    @property
+    def connected(self) -> bool:
+        return self._running
+
+    @property
+    def mode(self) -> Mode:
+        return self._mode
+
+    @property
+    def scene(self) -> Scene:
+        """The compiled scene (model, handles); the model must not be edited while connected."""
+        return self._scene
+
+    def connect(self) -> None:
+        if self._running:
+            return
+        twin = Twin(self._scene, self.config.gains)
+        _place_garment_jitter(twin, self.config.seed)
+        for arm in range(N_ARMS):
+            twin.hold_joints(arm)
+        self._twin = twin
+        self._latest = twin.robot_state()
+        self._mode = Mode.IDLE
+        self._error = None
+        self._running = True
+        self._thread = threading.Thread(target=self._physics, name="sim-physics", daemon=True)
+        self._thread.start()
+        _log.info("twin connected: %s", dict(self._info.extra))
+
+    def close(self) -> None:
+        with self._lock:
+            self._running = False
+            self._new_state.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+    # -- physics thread ----------------------------------------------------------------------
+    def _physics(self) -> None:
+        twin = self._twin
+        assert twin is not None
+        realtime = self.config.realtime
+        lead = max(1, round(self.config.free_lead / TIMESTEP))
+        start_wall = time.perf_counter()
+        start_sim = twin.time
+        try:
+            while True:
+                with self._lock:
+                    while (
+                        not realtime
+                        and self._running
+                        and self._unblocked == 0
+                        and len(self._buffer) >= lead
+                    ):
+                        self._new_state.wait(0.05)
+                    if not self._running:
+                        return
+                    state = twin.step()
+                    if twin.seq % 50 == 0 and not twin.healthy():
+                        raise BackendError(
+                            "the simulation diverged (non-finite state); reconnect the twin"
+                        )
+                    if self._mode is Mode.FOLLOW and not twin.path_active:
+                        self._mode = Mode.HOLD
+                    self._buffer.append(state)
+                    self._latest = state
+                    self._new_state.notify_all()
+                if realtime:
+                    ahead = (twin.time - start_sim) - (time.perf_counter() - start_wall)
+                    if ahead > 0.002:
+                        time.sleep(ahead)
+                    elif ahead < -0.2:  # fell behind (a slow machine): do not try to catch up
+                        start_wall, start_sim = time.perf_counter(), twin.time
+        except BaseException as error:  # reported by drain(); the thread must not die silently
+            _log.exception("twin physics thread failed")
+            with self._lock:
+                self._error = error
+                self._running = False
+                self._new_state.notify_all()
+
+    def _twin_or_raise(self) -> Twin:
+        self.require_connected()
+        assert self._twin is not None
+        return self._twin
+
+    # -- protocol: state ---------------------------------------------------------------------
+    def read_state(self) -> RobotState:
+        self._raise_pending_error()
+        self.require_connected()
+        with self._lock:
+            assert self._latest is not None
+            return self._latest
+
+    def drain(self, timeout: float = 0.1) -> list[RobotState]:
+        self._raise_pending_error()
+        self.require_connected()
+        deadline = time.monotonic() + timeout
+        with self._lock:
+            while not self._buffer and self._running:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                self._new_state.wait(remaining)
+            states = list(self._buffer)
+            self._buffer.clear()
+            self._new_state.notify_all()
+        self._raise_pending_error()
+        return states
+
+    def _raise_pending_error(self) -> None:
+        if self._error is not None and not self._error_reported:
+            self._error_reported = True
+            raise BackendError(f"the twin stopped: {self._error}") from self._error
+
+    # -- protocol: motion --------------------------------------------------------------------
+    def set_mode(self, mode: Mode) -> None:
+        twin = self._twin_or_raise()
+        if mode is Mode.FOLLOW:
+            raise BackendError("FOLLOW is entered by follow(path), not by set_mode()")
+        with self._lock:
+            twin.cancel_path()
+            for arm in range(N_ARMS):
+                if mode is Mode.IDLE:
+                    twin.hold_joints(arm)
+                else:
+                    twin.hold_pose(arm)
+            self._mode = mode
+
+    def guide(self, targets: Mapping[int, ArrayLike]) -> None:
+        twin = self._twin_or_raise()
+        checked = {}
+        for arm, target in targets.items():
+            if arm not in range(N_ARMS):
+                raise BackendError(f"no arm {arm}; arms are 0 and 1")
+            point = np.asarray(target, dtype=np.float64)
+            if point.shape != (3,) or not np.all(np.isfinite(point)):
+                raise BackendError(f"guiding target of arm {arm} must be 3 finite numbers (m)")
+            checked[arm] = point
+        with self._lock:
+            if self._mode is not Mode.GUIDING:
+                raise BackendError(
+                    f"guide() needs GUIDING mode (the twin is in {self._mode.value}); "
+                    "call set_mode(Mode.GUIDING) first"
+                )
+            for arm, point in checked.items():
+                twin.set_target(arm, point)
+
+    def follow(self, path: TimedPath) -> None:
+        twin = self._twin_or_raise()
+        with self._lock:
+            for row, arm in enumerate(path.arms):
+                here = twin.ee_pose(arm)[:3, 3]
+                gap = float(np.linalg.norm(path.positions[row, 0] - here))
+                if gap > PATH_START_TOLERANCE:
+                    raise BackendError(
+                        f"the path for arm {arm} starts {gap * 100:.1f} cm from where the arm is "
+                        f"(at most {PATH_START_TOLERANCE * 100:.0f} cm); plan an approach first"
+                    )
+            twin.start_path(path)
+            self._mode = Mode.FOLLOW
+
+    def motion_finished(self) -> bool:
+        twin = self._twin_or_raise()
+        with self._lock:
+            return not twin.path_active
+
+    def stop(self) -> None:
+        if not self._running or self._twin is None:
+            return
+        with self._lock:
+            self._twin.cancel_path()
+            for arm in range(N_ARMS):
+                self._twin.hold_pose(arm)
+            self._mode = Mode.HOLD
+
+    def gripper(self, arm: int, command: Gripper) -> bool:
+        twin = self._twin_or_raise()
+        if arm not in range(N_ARMS):
+            raise BackendError(f"no arm {arm}; arms are 0 and 1")
+        with self._lock:
+            twin.gripper(arm, command)
+        return bool(self._wait(lambda: twin.gripper_done(arm), timeout=5.0))
+
+    def _wait(self, done: Callable[[], T | None], timeout: float) -> T:
+        """Let the physics run (even unread) until ``done()`` is not None; its value."""
+        deadline = time.monotonic() + timeout
+        with self._lock:
+            self._unblocked += 1
+            self._new_state.notify_all()
+            try:
+                while (result := done()) is None:
+                    if not self._running:
+                        raise BackendError("the twin stopped while waiting; reconnect it")
+                    if time.monotonic() > deadline:
+                        raise BackendError(f"the twin did not finish within {timeout:.0f} s")
+                    self._new_state.wait(0.05)
+                return result
+            finally:
+                self._unblocked -= 1
+
+    def run_for(self, seconds: float) -> None:
+        """Block until ``seconds`` of simulated time have passed (states are still buffered)."""
+        twin = self._twin_or_raise()
+        end = twin.time + seconds
+        self._wait(lambda: True if twin.time >= end else None, timeout=60.0 + 20 * seconds)
+
+    def garment_state(self) -> GarmentState:
+        twin = self._twin_or_raise()
+        with self._lock:
+            return twin.garment_state()
+
+    # -- twin-only ---------------------------------------------------------------------------
+    def subject_keypoints(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The subject's true ``(wrist, elbow, shoulder)`` in world, each (3,), m."""
+        return self.config.subject.keypoints()
+
+    def grasp_points(self) -> tuple[FloatArray, FloatArray]:
+        """Where the garment's two grasp points are now (arm 0's, arm 1's), world, m."""
+        twin = self._twin_or_raise()
+        with self._lock:
+            points = twin.cloth_points()
+        return points[self._scene.grasp_points[0]], points[self._scene.grasp_points[1]]
+
+    def snapshot(self) -> TwinSnapshot:
+        """A thread-safe copy of the instant for :class:`dresscapture.sim.render.Renderer`."""
+        twin = self._twin_or_raise()
+        with self._lock:
+            return twin.snapshot()
+
+
+def _place_garment_jitter(twin: Twin, seed: int) -> None:
+    """Turn the garment slightly about the forearm and shift it along it (seeded), as a helper
+    putting it on would; the cloth points are moved rigidly through their slide joints."""
+    if seed == 0:
+        return
+    rng = np.random.default_rng(seed)
+    subject = twin.scene.config.subject
+    axis = subject.forearm_direction
+    angle = rng.uniform(-np.deg2rad(8.0), np.deg2rad(8.0))
+    shift = rng.uniform(-0.01, 0.01)
+    wrist = subject.keypoints()[0]
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    rot = np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+    model, data = twin.model, twin.data
+    points = twin.cloth_points()
+    moved = (points - wrist) @ rot.T + wrist + shift * axis
+    for body, old, new in zip(twin.scene.vertex_bodies, points, moved, strict=True):
+        adr = model.jnt_qposadr[model.body_jntadr[body]]
+        data.qpos[adr : adr + 3] += new - old
+    for k_arm, helper in enumerate(twin.scene.helper):
+        model.eq_data[helper, 3:6] = moved[twin.scene.grasp_points[k_arm]]
+    import mujoco
+
+    mujoco.mj_forward(model, data)
+
+
+__all__ = ["SimBackend", "SimConfig"]

@@ -1,0 +1,154 @@
+"""The twin's arm controller: Cartesian impedance with bounded force, as on the real FR3.
+
+Per arm and control cycle (the torque interface of libfranka's ``cartesian_impedance_control``
+example, run inside the simulation)::
+
+    F   = clip(K_t (x_d - x) + D_t (v_d - v), |F| <= F_max)        translational, N
+    M   = clip(K_r log(R_d R^T) - D_r omega, |M| <= M_max)         rotational, N m
+    tau = J^T [F; M] + N^T (K_n (q_rest - q) - D_n dq) + c(q, dq) + g(q)
+
+with ``J`` the end-effector Jacobian (MuJoCo's ``mj_jacSite`` on the simulated model), ``N`` the
+dynamically-inconsistent null-space projector ``I - J^+ J`` and ``c + g`` MuJoCo's bias forces.
+The force bound is what lets a jammed garment hold an arm back instead of being torn through the
+subject's arm: the arm lags its target by at most ``F_max / K_t`` plus what damping adds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from dresscapture.sim.scene import ArmHandles
+from dresscapture.sim.subject import SceneConfigError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ImpedanceGains:
+    """Gains of the Cartesian impedance (SI units).
+
+    Attributes
+    ----------
+    stiffness, damping : float
+        Translational stiffness (N/m) and damping (N s/m).
+    rotational_stiffness, rotational_damping : float
+        N m/rad and N m s/rad.
+    force_limit, torque_limit : float
+        Bounds on the commanded end-effector force (N) and moment (N m).
+    nullspace_stiffness, nullspace_damping : float
+        Posture task in the null space, N m/rad and N m s/rad.
+    """
+
+    stiffness: float = 1000.0
+    damping: float = 100.0
+    rotational_stiffness: float = 40.0
+    rotational_damping: float = 2.5
+    force_limit: float = 20.0
+    torque_limit: float = 5.0
+    nullspace_stiffness: float = 8.0
+    nullspace_damping: float = 1.5
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (np.isfinite(value) and value > 0):
+                raise SceneConfigError(f"impedance gain {name} must be positive, got {value}")
+
+
+def _as_slice(indices: NDArray[np.int64]) -> slice:
+    start = int(indices[0])
+    if not np.array_equal(indices, np.arange(start, start + len(indices))):
+        raise SceneConfigError("an arm's joints must be consecutive in the model")
+    return slice(start, start + len(indices))
+
+
+def _rotation_error(target: FloatArray, current: FloatArray) -> FloatArray:
+    """World-frame rotation vector taking ``current`` to ``target`` ((3, 3); ``current`` may be
+    MuJoCo's flat row-major (9,))."""
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, (target @ current.reshape(3, 3).T).ravel())
+    vel = np.empty(3)
+    mujoco.mju_quat2Vel(vel, quat, 1.0)
+    return vel
+
+
+def _clip_norm(vector: FloatArray, limit: float) -> FloatArray:
+    norm = math.sqrt(float(vector @ vector))
+    return vector * (limit / norm) if norm > limit else vector
+
+
+class CartesianImpedance:
+    """Torque commands for one arm; call :meth:`torques` once per control cycle."""
+
+    def __init__(self, model: mujoco.MjModel, arm: ArmHandles, gains: ImpedanceGains) -> None:
+        self._model = model
+        self._arm = arm
+        self.gains = gains
+        self._jacp = np.zeros((3, model.nv))
+        self._jacr = np.zeros((3, model.nv))
+        limits = model.actuator_ctrlrange[arm.torque_actuators]
+        self._lower, self._upper = limits[:, 0].copy(), limits[:, 1].copy()
+        self._jac = np.zeros((6, len(arm.dofs)))
+        self._wrench = np.zeros(6)
+        self._eps = 1e-4 * np.eye(6)
+        self._site = arm.ee_site
+        # The arm's joints are consecutive: slices are much cheaper than index arrays here.
+        self._dofs = _as_slice(arm.dofs)
+        self._qpos = _as_slice(arm.qpos)
+
+    def torques(
+        self,
+        data: mujoco.MjData,
+        position: FloatArray,
+        velocity: FloatArray,
+        rotation: FloatArray,
+        q_rest: FloatArray,
+    ) -> FloatArray:
+        """Joint torques (7,), N m, tracking ``position`` (3,) m, ``velocity`` (3,) m/s and
+        ``rotation`` (3, 3) in world, with ``q_rest`` (7,) rad as the null-space posture."""
+        g, dofs, site = self.gains, self._dofs, self._site
+        jac = self._jac
+        mujoco.mj_jacSite(self._model, data, self._jacp, self._jacr, site)
+        jac[:3] = self._jacp[:, dofs]
+        jac[3:] = self._jacr[:, dofs]
+        dq = data.qvel[dofs]
+        twist = jac @ dq
+        wrench = self._wrench
+        wrench[:3] = _clip_norm(
+            g.stiffness * (position - data.site_xpos[site]) + g.damping * (velocity - twist[:3]),
+            g.force_limit,
+        )
+        wrench[3:] = _clip_norm(
+            g.rotational_stiffness * _rotation_error(rotation, data.site_xmat[site])
+            - g.rotational_damping * twist[3:],
+            g.torque_limit,
+        )
+        posture = (
+            g.nullspace_stiffness * (q_rest - data.qpos[self._qpos]) - g.nullspace_damping * dq
+        )
+        # Null-space projection N^T = I - J^T (J J^T + eps I)^-1 J: the posture task cannot
+        # disturb the end effector.
+        projected = posture - jac.T @ np.linalg.solve(jac @ jac.T + self._eps, jac @ posture)
+        tau = jac.T @ wrench + projected + data.qfrc_bias[dofs]
+        return np.clip(tau, self._lower, self._upper)
+
+
+class JointHold:
+    """Joint-space PD around a posture: the arm standing still (``IDLE``), like engaged brakes."""
+
+    def __init__(self, model: mujoco.MjModel, arm: ArmHandles) -> None:
+        self._arm = arm
+        self._limits = model.actuator_ctrlrange[arm.torque_actuators]
+        self.stiffness = np.array([600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0])
+        self.damping = 2.0 * np.sqrt(self.stiffness * 0.3)
+
+    def torques(self, data: mujoco.MjData, q_hold: FloatArray) -> FloatArray:
+        """Joint torques (7,) holding ``q_hold`` (7,) rad."""
+        arm = self._arm
+        tau = self.stiffness * (q_hold - data.qpos[arm.qpos]) - self.damping * data.qvel[arm.dofs]
+        tau += data.qfrc_bias[arm.dofs]
+        return np.clip(tau, self._limits[:, 0], self._limits[:, 1])

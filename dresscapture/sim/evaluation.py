@@ -1,0 +1,288 @@
+"""The paper's Table I on the twin: train on expert demonstrations, replay, measure.
+
+:func:`run_evaluation` records expert demonstrations on the tight garment at the paper's eight
+elbow angles, trains :class:`dresscapture.policy.BimanualPolicy` on them, and runs the four
+conditions of Table I on new postures drawn uniformly in 120°–150°: tight dual (12 trials), tight
+single (12), loose dual (8), loose single (8). "Single" executes only arm 1's generated path
+(arm 0 here) and arm 2 never holds the garment. :func:`write_outputs` writes
+``evaluation.json``, ``evaluation.png`` and the printed table.
+
+The garment model and the trial runner know nothing of the condition beyond which grippers
+grasp: whatever difference shows comes from the physics.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import multiprocessing
+import tempfile
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dresscapture.errors import DresscaptureError
+from dresscapture.robots.sim import SimConfig
+from dresscapture.sim.trial import (
+    ExpertDemo,
+    Generator,
+    Keypoints,
+    record_expert_demo,
+    run_path_trial,
+)
+
+FloatArray = NDArray[np.float64]
+T = TypeVar("T")
+
+_log = logging.getLogger(__name__)
+
+#: Elbow angles of the paper's eight demonstrations, degrees.
+PAPER_DEMO_PSI_DEG = (120.94, 128.80, 129.60, 131.87, 136.36, 138.63, 143.17, 147.80)
+#: Table I's conditions and trial counts: (garment, arms, trials).
+CONDITIONS = (
+    ("tight", "dual", 12),
+    ("tight", "single", 12),
+    ("loose", "dual", 8),
+    ("loose", "single", 8),
+)
+#: Range of the test postures, degrees.
+TEST_PSI_DEG = (120.0, 150.0)
+#: The paper's mean effectiveness per condition (Table I), fractions.
+PAPER_MEANS = {
+    ("tight", "dual"): 0.93,
+    ("tight", "single"): 0.59,
+    ("loose", "dual"): 0.94,
+    ("loose", "single"): 0.64,
+}
+
+Progress = Callable[[str, float], None]
+
+
+@dataclass(frozen=True)
+class TrialRecord:
+    """One row of the table (the keys independent checks read are the first four)."""
+
+    garment: str
+    arms: str
+    psi_deg: float
+    effectiveness: float
+    fell_off: bool
+    replay_end: str
+    seed: int
+
+
+@dataclass(frozen=True)
+class ConditionSummary:
+    garment: str
+    arms: str
+    n: int
+    mean: float
+    std: float
+    minimum: float
+    maximum: float
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Demonstrations, trials and the policy's training facts of one evaluation run."""
+
+    demos: tuple[ExpertDemo, ...]
+    trials: tuple[TrialRecord, ...]
+    seed: int
+
+    def summary(self) -> list[ConditionSummary]:
+        """Mean, spread and range of effectiveness per condition, in Table I's order."""
+        out = []
+        for garment, arms, _ in CONDITIONS:
+            values = np.array(
+                [t.effectiveness for t in self.trials if (t.garment, t.arms) == (garment, arms)]
+            )
+            if values.size:
+                out.append(
+                    ConditionSummary(
+                        garment, arms, int(values.size), float(values.mean()), float(values.std()),
+                        float(values.min()), float(values.max()),
+                    )
+                )  # fmt: skip
+        return out
+
+
+def _generate_with(policy: object, single: bool) -> Generator:
+    def generate(keypoints: Keypoints) -> tuple[FloatArray, FloatArray | None]:
+        path = policy.generate(*keypoints.as_tuple(), n=200, single_arm=single)  # type: ignore[attr-defined]
+        return np.asarray(path.positions), np.asarray(path.position_covariances)
+
+    return generate
+
+
+def train_policy(demos: Sequence[ExpertDemo], *, seed: int) -> object:
+    """Train the bimanual policy on expert demonstrations (``dresscapture.policy``)."""
+    from dresscapture.learning import Demonstration
+    from dresscapture.policy import BimanualPolicy
+
+    return BimanualPolicy.train(
+        [
+            Demonstration(
+                wrist=d.keypoints.wrist, elbow=d.keypoints.elbow, shoulder=d.keypoints.shoulder,
+                arm1=d.arm1, arm2=d.arm2, times=d.times, name=d.name,
+            )
+            for d in demos
+        ],
+        seed=seed,
+    )  # fmt: skip
+
+
+# -- jobs (top-level so worker processes can run them) ---------------------------------------
+def _demo_job(psi_deg: float, seed: int, name: str) -> ExpertDemo:
+    config = SimConfig.posture(psi_deg, "tight", realtime=False, seed=seed)
+    return record_expert_demo(config, seed=seed, name=name)
+
+
+@functools.cache
+def _load_policy(path: str) -> object:
+    from dresscapture.policy import BimanualPolicy
+
+    return BimanualPolicy.load(Path(path))
+
+
+def _trial_job(policy_file: str, garment: str, arms: str, psi_deg: float, seed: int) -> TrialRecord:
+    single = arms == "single"
+    config = SimConfig.posture(psi_deg, garment, realtime=False, seed=seed)
+    result = run_path_trial(
+        config, _generate_with(_load_policy(policy_file), single),
+        arms=(0,) if single else (0, 1), seed=seed,
+    )  # fmt: skip
+    return TrialRecord(
+        garment=garment, arms=arms, psi_deg=psi_deg,
+        effectiveness=float(result.outcome.effectiveness), fell_off=result.outcome.fell_off,
+        replay_end=result.replay.reason.value, seed=seed,
+    )  # fmt: skip
+
+
+def _run_jobs(
+    jobs: Sequence[tuple[Callable[..., T], tuple[object, ...]]],
+    workers: int,
+    on_done: Callable[[T], None],
+) -> list[T]:
+    """Run ``fn(*args)`` for each job, in ``workers`` processes (1: in this process); results in
+    job order, ``on_done`` called as each finishes."""
+    if workers <= 1:
+        out = []
+        for fn, args in jobs:
+            out.append(fn(*args))
+            on_done(out[-1])
+        return out
+    results: dict[int, T] = {}
+    context = multiprocessing.get_context("spawn")  # no fork of a process holding GL/threads
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = {pool.submit(fn, *args): i for i, (fn, args) in enumerate(jobs)}
+        for future in as_completed(futures):
+            results[futures[future]] = future.result()
+            on_done(results[futures[future]])
+    return [results[i] for i in range(len(jobs))]
+
+
+def run_evaluation(
+    *,
+    trials: int | None = None,
+    seed: int = 0,
+    demo_psi_deg: Sequence[float] = PAPER_DEMO_PSI_DEG,
+    workers: int = 1,
+    progress: Progress | None = None,
+) -> Evaluation:
+    """Run the whole experiment; ``trials`` per condition (default: the paper's 12/12/8/8).
+
+    ``workers`` processes run demonstrations and trials side by side; every run is seeded on
+    its own, so the results do not depend on ``workers``.
+    """
+    if trials is not None and trials < 1:
+        raise DresscaptureError("--trials must be at least 1")
+    if workers < 1:
+        raise DresscaptureError("workers must be at least 1")
+    rng = np.random.default_rng(seed)
+    demo_jobs: list[tuple[Callable[..., ExpertDemo], tuple[object, ...]]] = [
+        (_demo_job, (float(psi), int(rng.integers(1, 2**31)), f"expert-{i + 1}-psi{psi:.2f}"))
+        for i, psi in enumerate(demo_psi_deg)
+    ]
+    trial_args = []
+    for garment, arms, n in CONDITIONS:
+        for psi in rng.uniform(*TEST_PSI_DEG, size=trials or n):
+            trial_args.append((garment, arms, round(float(psi), 2), int(rng.integers(1, 2**31))))
+    total = len(demo_jobs) + len(trial_args) + 1
+    done = 0
+
+    def report(message: str) -> None:
+        nonlocal done
+        done += 1
+        _log.info("%s", message)
+        if progress is not None:
+            progress(message, done / total)
+
+    demos = _run_jobs(
+        demo_jobs,
+        workers,
+        lambda d: report(f"demonstration {d.name}: {100 * d.outcome.effectiveness:.0f} %"),
+    )
+    policy = train_policy(demos, seed=seed)
+    report("policy trained")
+    with tempfile.TemporaryDirectory(prefix="dresscapture-eval-") as tmp:
+        policy_file = str(Path(tmp) / "policy")
+        policy.save(Path(policy_file))  # type: ignore[attr-defined]
+        trial_jobs: list[tuple[Callable[..., TrialRecord], tuple[object, ...]]] = [
+            (_trial_job, (policy_file, *args)) for args in trial_args
+        ]
+        records = _run_jobs(
+            trial_jobs,
+            workers,
+            lambda t: report(
+                f"{t.garment} {t.arms} psi {t.psi_deg:.1f} deg: {100 * t.effectiveness:.0f} %"
+                + (" (fell off)" if t.fell_off else "")
+            ),
+        )
+    return Evaluation(demos=tuple(demos), trials=tuple(records), seed=seed)
+
+
+def format_table(evaluation: Evaluation) -> str:
+    """Table I as text: every trial, then mean ± spread and range per condition."""
+    lines = ["garment  arms    psi(deg)  effectiveness  note"]
+    for t in evaluation.trials:
+        note = "fell off" if t.fell_off else ("" if t.replay_end == "completed" else t.replay_end)
+        lines.append(
+            f"{t.garment:<8} {t.arms:<7} {t.psi_deg:8.1f}  {100 * t.effectiveness:11.1f} %  {note}"
+        )
+    lines.append("")
+    lines.append("condition       n   mean ± sd        range          paper mean")
+    for s in evaluation.summary():
+        paper = PAPER_MEANS[(s.garment, s.arms)]
+        lines.append(
+            f"{s.garment} {s.arms:<7} {s.n:3d}  {100 * s.mean:5.1f} ± {100 * s.std:4.1f} %  "
+            f"{100 * s.minimum:5.1f}–{100 * s.maximum:5.1f} %   {100 * paper:.0f} %"
+        )
+    demos = ", ".join(f"{100 * d.outcome.effectiveness:.0f}" for d in evaluation.demos)
+    lines.append(f"expert demonstrations (tight, dual): {demos} %")
+    return "\n".join(lines)
+
+
+def write_outputs(evaluation: Evaluation, out_dir: Path) -> dict[str, Path]:
+    """Write ``evaluation.json`` (a list of trials), ``evaluation.png`` and ``table.txt``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "json": out_dir / "evaluation.json",
+        "figure": out_dir / "evaluation.png",
+        "table": out_dir / "table.txt",
+    }
+    rows = [asdict(t) for t in evaluation.trials]
+    tmp = paths["json"].with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(rows, indent=2) + "\n")
+    tmp.replace(paths["json"])
+    paths["table"].write_text(format_table(evaluation) + "\n")
+    from dresscapture.sim.figure import plot_evaluation
+
+    plot_evaluation(evaluation, paths["figure"])
+    return paths

@@ -1,0 +1,210 @@
+"""Trials on the twin: expert demonstrations, and replays of generated paths, measured.
+
+Both follow the lab procedure through the backend protocol only: arm 0 touches wrist, elbow and
+shoulder (:class:`~dresscapture.sim.expert.TouchKeypoints`), the arms that take part go to the
+garment's grasp points and grasp, then either the scripted expert guides both arms
+(:func:`record_expert_demo`) or a generated path is executed with ``follow()``
+(:func:`run_path_trial`). The dressing effectiveness is measured from the simulated armscye with
+the measured keypoints; a garment that fell off scores 0.
+
+Nothing here tells the garment which condition runs: a single-arm trial simply never grasps with
+arm 1, and arm 1 stays where it stood.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dresscapture.errors import BackendError
+from dresscapture.metrics import dressing_effectiveness
+from dresscapture.replay import (
+    DEFAULT_SPEED_CAP,
+    Replay,
+    ReplayResult,
+    SafetyLimits,
+    Workspace,
+    plan_replay,
+)
+from dresscapture.robots.base import Gripper, Mode, RobotState
+from dresscapture.robots.sim import SimBackend, SimConfig
+from dresscapture.sim.expert import (
+    Approach,
+    DressingExpert,
+    ExpertStyle,
+    TouchKeypoints,
+    run_driver,
+)
+
+FloatArray = NDArray[np.float64]
+
+_log = logging.getLogger(__name__)
+
+#: Simulated time the garment is left to settle after the motion, s.
+SETTLE = 0.5
+
+
+@dataclass(frozen=True)
+class Keypoints:
+    """Measured arm keypoints, world, m."""
+
+    wrist: FloatArray
+    elbow: FloatArray
+    shoulder: FloatArray
+
+    def as_tuple(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        return self.wrist, self.elbow, self.shoulder
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How a trial ended.
+
+    Attributes
+    ----------
+    effectiveness : float
+        Dressing effectiveness (fraction), 0 when the garment fell off.
+    fell_off : bool
+    armscye : ndarray, shape (M, 3)
+        Final armscye points, world, m.
+    """
+
+    effectiveness: float
+    fell_off: bool
+    armscye: FloatArray
+
+
+@dataclass(frozen=True)
+class ExpertDemo:
+    """One recorded expert demonstration (the dressing phase).
+
+    Attributes
+    ----------
+    name : str
+    keypoints : Keypoints
+        As touched by arm 0.
+    times : ndarray, shape (T,)
+        Backend time of each sample from the start of the pull, s.
+    arm1, arm2 : ndarray, shape (T, 3)
+        End-effector positions of arm 0 (the paper's robot arm 1) and arm 1, world, m.
+    outcome : Outcome
+    """
+
+    name: str
+    keypoints: Keypoints
+    times: FloatArray
+    arm1: FloatArray
+    arm2: FloatArray
+    outcome: Outcome
+
+
+def measure_keypoints(robot: SimBackend, *, seed: int) -> Keypoints:
+    """Touch wrist, elbow and shoulder with arm 0 and return what it measured."""
+    touch = TouchKeypoints(robot.subject_keypoints(), arm=0, seed=seed)
+    run_driver(robot, touch, timeout=60.0)
+    wrist, elbow, shoulder = touch.keypoints()
+    return Keypoints(wrist, elbow, shoulder)
+
+
+def grasp_garment(robot: SimBackend, arms: tuple[int, ...]) -> None:
+    """Bring ``arms`` to their grasp points on the armscye and close their grippers."""
+    points = robot.grasp_points()
+    run_driver(robot, Approach({arm: points[arm] for arm in arms}), timeout=30.0)
+    for arm in arms:
+        if not robot.gripper(arm, Gripper.GRASP):
+            raise BackendError(f"arm {arm} missed the garment's grasp point; retry the trial")
+
+
+def outcome(robot: SimBackend, keypoints: Keypoints) -> Outcome:
+    """Effectiveness of the garment's current state against ``keypoints``."""
+    state = robot.garment_state()
+    value = (
+        0.0
+        if state.fell_off
+        else dressing_effectiveness(state.armscye, keypoints.elbow, keypoints.shoulder)
+    )
+    return Outcome(effectiveness=value, fell_off=state.fell_off, armscye=state.armscye)
+
+
+def record_expert_demo(config: SimConfig, *, seed: int, name: str = "") -> ExpertDemo:
+    """Record one expert demonstration on a fresh twin (``config``), seeded."""
+    with SimBackend(config) as robot:
+        keypoints = measure_keypoints(robot, seed=seed)
+        grasp_garment(robot, (0, 1))
+        expert = DressingExpert(robot.subject_keypoints(), ExpertStyle.sample(seed))
+        samples: list[RobotState] = []
+        run_driver(robot, expert, on_states=samples.extend, timeout=expert.duration + 30.0)
+        robot.run_for(SETTLE)
+        result = outcome(robot, keypoints)
+    times = np.array([s.time for s in samples])
+    return ExpertDemo(
+        name=name or f"expert-psi{np.rad2deg(config.subject.psi):.2f}-seed{seed}",
+        keypoints=keypoints,
+        times=times - times[0],
+        arm1=np.array([s.arms[0].ee_position for s in samples]),
+        arm2=np.array([s.arms[1].ee_position for s in samples]),
+        outcome=result,
+    )
+
+
+@dataclass(frozen=True)
+class PathTrial:
+    """One replay of generated paths on the twin.
+
+    Attributes
+    ----------
+    keypoints : Keypoints
+        As touched by arm 0 and given to the generator.
+    outcome : Outcome
+    replay : ReplayResult
+        What the replay did (``reason`` tells whether a safety check stopped it).
+    """
+
+    keypoints: Keypoints
+    outcome: Outcome
+    replay: ReplayResult
+
+
+#: ``generate(keypoints) -> (positions (A, n, 3), covariances (A, n, 3, 3) or None)``.
+Generator = Callable[[Keypoints], tuple[FloatArray, FloatArray | None]]
+
+
+def run_path_trial(
+    config: SimConfig,
+    generate: Generator,
+    *,
+    arms: tuple[int, ...],
+    seed: int,
+    speed_cap: float = DEFAULT_SPEED_CAP,
+) -> PathTrial:
+    """One replay on a fresh twin, as in the lab.
+
+    Arm 0 touches the keypoints; ``generate`` turns them into one world path per arm of ``arms``;
+    those arms grasp the garment; :func:`dresscapture.replay.plan_replay` checks and times the
+    path under ``speed_cap`` (m/s) and :class:`dresscapture.replay.Replay` executes it with its
+    guards; after a short settle the garment is measured.
+    """
+    with SimBackend(config) as robot:
+        keypoints = measure_keypoints(robot, seed=seed)
+        positions, covariances = generate(keypoints)
+        if np.shape(positions)[0] != len(arms):
+            raise BackendError(f"generated {np.shape(positions)[0]} paths for arms {arms}")
+        grasp_garment(robot, arms)
+        robot.set_mode(Mode.HOLD)
+        limits = SafetyLimits(
+            speed_cap=speed_cap, workspace=Workspace.around(np.array(keypoints.as_tuple()))
+        )
+        plan = plan_replay(
+            positions, robot.read_state(), robot.info.arms, limits, arms=arms,
+            covariances=covariances,
+        )  # fmt: skip
+        # The twin may run slower than real time on a busy machine: time out on robot time only.
+        result = Replay(robot, plan).run(timeout=60.0 + 30.0 * plan.path.duration)
+        if not result.ok:
+            _log.info("replay ended early (%s): %s", result.reason.value, result.message)
+        robot.run_for(SETTLE)
+        return PathTrial(keypoints=keypoints, outcome=outcome(robot, keypoints), replay=result)
