@@ -58,12 +58,12 @@
                       <site name="ee" pos="0 0 0.1034" size="0.008" rgba="1 0.3 0.1 1" group="4"/>
                       <body name="left_finger" pos="0 0 0.0584">
                         <inertial pos="0 0.01 0.025" mass="0.015" diaginertia="2e-6 2e-6 1e-6"/>
-                        <joint name="finger_joint1" type="slide" axis="0 1 0" range="0 0.04" damping="5" armature="0.1"/>
+                        <joint name="finger_joint1" type="slide" axis="0 1 0" range="0 0.04" damping="30" armature="0.1"/>
                         <geom name="left_pad" class="fr3_dark" type="box" pos="0 0.009 0.033" size="0.01 0.007 0.022"/>
                       </body>
                       <body name="right_finger" pos="0 0 0.0584">
                         <inertial pos="0 -0.01 0.025" mass="0.015" diaginertia="2e-6 2e-6 1e-6"/>
-                        <joint name="finger_joint2" type="slide" axis="0 -1 0" range="0 0.04" damping="5" armature="0.1"/>
+                        <joint name="finger_joint2" type="slide" axis="0 -1 0" range="0 0.04" damping="30" armature="0.1"/>
                         <geom name="right_pad" class="fr3_dark" type="box" pos="0 -0.009 0.033" size="0.01 0.007 0.022"/>
                       </body>
                     </body>

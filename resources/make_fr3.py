@@ -147,14 +147,14 @@ def build() -> str:
         f'{indent}  <body name="left_finger" pos="0 0 0.0584">',
         f'{indent}    <inertial pos="0 0.01 0.025" mass="0.015" diaginertia="2e-6 2e-6 1e-6"/>',
         f'{indent}    <joint name="finger_joint1" type="slide" axis="0 1 0" range="0 0.04"'
-        ' damping="5" armature="0.1"/>',
+        ' damping="30" armature="0.1"/>',
         f'{indent}    <geom name="left_pad" class="fr3_dark" type="box" pos="0 0.009 0.033"'
         ' size="0.01 0.007 0.022"/>',
         f"{indent}  </body>",
         f'{indent}  <body name="right_finger" pos="0 0 0.0584">',
         f'{indent}    <inertial pos="0 -0.01 0.025" mass="0.015" diaginertia="2e-6 2e-6 1e-6"/>',
         f'{indent}    <joint name="finger_joint2" type="slide" axis="0 -1 0" range="0 0.04"'
-        ' damping="5" armature="0.1"/>',
+        ' damping="30" armature="0.1"/>',
         f'{indent}    <geom name="right_pad" class="fr3_dark" type="box" pos="0 -0.009 0.033"'
         ' size="0.01 0.007 0.022"/>',
         f"{indent}  </body>",

@@ -132,7 +132,9 @@ class SimBackend(Backend):
         self.config = config or SimConfig()
         self._scene: Scene = build_scene(self.config.scene_config())
         self._twin: Twin | None = None
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the twin's state: held while stepping
+        self._command_lock = threading.Lock()  # guiding targets waiting for the next step
+        self._pending_targets: dict[int, FloatArray] = {}
         self._new_state = threading.Condition(self._lock)
         self._buffer: collections.deque[RobotState] = collections.deque(
             maxlen=int(BUFFER_SECONDS / TIMESTEP)
@@ -232,8 +234,13 @@ class SimBackend(Backend):
                         self._new_state.wait(0.05)
                     if not self._running:
                         return
+                    if self._pending_targets:
+                        with self._command_lock:
+                            for arm, point in self._pending_targets.items():
+                                twin.set_target(arm, point)
+                            self._pending_targets.clear()
                     state = twin.step()
-                    if twin.seq % 50 == 0 and not twin.healthy():
+                    if twin.seq % 25 == 0 and not twin.healthy():
                         raise BackendError(
                             "the simulation diverged (non-finite state); reconnect the twin"
                         )
@@ -294,7 +301,8 @@ class SimBackend(Backend):
         twin = self._twin_or_raise()
         if mode is Mode.FOLLOW:
             raise BackendError("FOLLOW is entered by follow(path), not by set_mode()")
-        with self._lock:
+        with self._lock, self._command_lock:
+            self._pending_targets.clear()
             twin.cancel_path()
             for arm in range(N_ARMS):
                 if mode is Mode.IDLE:
@@ -313,14 +321,15 @@ class SimBackend(Backend):
             if point.shape != (3,) or not np.all(np.isfinite(point)):
                 raise BackendError(f"guiding target of arm {arm} must be 3 finite numbers (m)")
             checked[arm] = point
-        with self._lock:
+        # Targets wait in a slot the physics thread applies before its next step, so guiding
+        # never waits for a step to finish.
+        with self._command_lock:
             if self._mode is not Mode.GUIDING:
                 raise BackendError(
                     f"guide() needs GUIDING mode (the twin is in {self._mode.value}); "
                     "call set_mode(Mode.GUIDING) first"
                 )
-            for arm, point in checked.items():
-                twin.set_target(arm, point)
+            self._pending_targets.update(checked)
 
     def follow(self, path: TimedPath) -> None:
         twin = self._twin_or_raise()
@@ -333,8 +342,10 @@ class SimBackend(Backend):
                         f"the path for arm {arm} starts {gap * 100:.1f} cm from where the arm is "
                         f"(at most {PATH_START_TOLERANCE * 100:.0f} cm); plan an approach first"
                     )
-            twin.start_path(path)
-            self._mode = Mode.FOLLOW
+            with self._command_lock:
+                self._pending_targets.clear()
+                twin.start_path(path)
+                self._mode = Mode.FOLLOW
 
     def motion_finished(self) -> bool:
         twin = self._twin_or_raise()
@@ -344,7 +355,8 @@ class SimBackend(Backend):
     def stop(self) -> None:
         if not self._running or self._twin is None:
             return
-        with self._lock:
+        with self._lock, self._command_lock:
+            self._pending_targets.clear()
             self._twin.cancel_path()
             for arm in range(N_ARMS):
                 self._twin.hold_pose(arm)

@@ -29,6 +29,8 @@ from dresscapture.robots.base import Backend, Mode, RobotState
 
 FloatArray = NDArray[np.float64]
 
+#: Duration of the expert's speed-up and slow-down along the arm, s.
+_RAMP = 1.0
 #: The keypoints touched, in order.
 KEYPOINTS = ("wrist", "elbow", "shoulder")
 
@@ -88,7 +90,7 @@ class TouchKeypoints:
         arm: int = 0,
         clearance: ArrayLike = (0.0, 0.0, 0.08),
         seed: int = 0,
-        speed: float = 0.4,
+        speed: float = 0.5,
         placement_error: float = 0.0015,
     ) -> None:
         rng = np.random.default_rng(seed)
@@ -172,7 +174,7 @@ class ExpertStyle:
     Attributes
     ----------
     speed : float
-        Progress speed of the armscye along the arm, m/s.
+        Cruising speed of the armscye along the arm, m/s.
     lag : float
         Arm 1's progress lag behind arm 0 (negative: it leads), s.
     overshoot : float
@@ -189,7 +191,7 @@ class ExpertStyle:
         Phases of the wobble (rad), four per arm.
     """
 
-    speed: float = 0.08
+    speed: float = 0.10
     lag: float = 0.0
     overshoot: float = 0.03
     elbow_rounding: float = 0.07
@@ -203,7 +205,7 @@ class ExpertStyle:
         """A demonstrator's style for one demonstration, seeded."""
         rng = np.random.default_rng(seed)
         return cls(
-            speed=float(rng.uniform(0.07, 0.10)),
+            speed=float(rng.uniform(0.085, 0.12)),
             lag=float(rng.uniform(-0.35, 0.35)),
             overshoot=float(rng.uniform(0.02, 0.05)),
             elbow_rounding=float(rng.uniform(0.05, 0.09)),
@@ -287,18 +289,27 @@ class DressingExpert:
         normal = np.cross(wrist - elbow, shoulder - elbow)
         self._normal = normal / np.linalg.norm(normal)
         self._wrist = wrist
-        self._duration = float(self._arc[-1]) / style.speed * 1.875  # min-jerk peak = speed
         self._offsets: dict[int, FloatArray] = {}
         self._t0: float | None = None
         self._start: dict[int, FloatArray] = {}
+        # Progress along the path: speed ramps up over RAMP s, cruises, ramps down.
+        length = float(self._arc[-1])
+        self._duration = length / style.speed + _RAMP
+        t = np.linspace(0.0, self._duration, 2000)
+        ramp = np.minimum(
+            [_smoothstep(x) for x in t / _RAMP],
+            [_smoothstep(x) for x in (self._duration - t) / _RAMP],
+        )
+        progress = np.concatenate([[0.0], np.cumsum(0.5 * (ramp[1:] + ramp[:-1]) * np.diff(t))])
+        self._profile_t, self._profile_s = t, progress * (length / progress[-1])
 
     @property
     def duration(self) -> float:
-        """Planned duration of the pull, s (without the final settle)."""
+        """Planned duration of the pull, s (the trailing arm's lag and a short settle included)."""
         return self._duration + abs(self.style.lag) + 0.5
 
     def _centre(self, t: float) -> FloatArray:
-        s = _smoothstep(t / self._duration) * self._arc[-1]
+        s = float(np.interp(t, self._profile_t, self._profile_s))
         return np.array([np.interp(s, self._arc, self._path[:, i]) for i in range(3)])
 
     def step(self, state: RobotState) -> Mapping[int, FloatArray] | None:

@@ -240,8 +240,12 @@ class Twin:
     def gripper_done(self, arm: int) -> bool | None:
         """``None`` while the fingers move, then whether the command ended as asked."""
         state = self._grippers[arm]
-        fingers = self.data.qpos[self.scene.arms[arm].finger_qpos]
-        settled = np.all(np.abs(fingers - state.target) < 5e-4)
+        handles = self.scene.arms[arm]
+        fingers = self.data.qpos[handles.finger_qpos]
+        speeds = self.data.qvel[
+            self.model.jnt_dofadr[self.model.actuator_trnid[handles.finger_actuators, 0]]
+        ]
+        settled = np.all(np.abs(fingers - state.target) < 5e-4) and np.all(np.abs(speeds) < 1e-3)
         if settled or self.time - state.started >= GRIPPER_TIME:
             return state.result
         return None
@@ -316,7 +320,16 @@ class Twin:
         return state
 
     def healthy(self) -> bool:
-        """False once the simulation has diverged (non-finite state)."""
+        """False once the simulation has diverged: MuJoCo met a non-finite or huge state (and
+        reset itself), or the state is not finite."""
+        warnings = self.data.warning
+        for kind in (
+            mujoco.mjtWarning.mjWARN_BADQPOS,
+            mujoco.mjtWarning.mjWARN_BADQVEL,
+            mujoco.mjtWarning.mjWARN_BADQACC,
+        ):
+            if warnings[int(kind)].number > 0:
+                return False
         return bool(np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel)))
 
 
