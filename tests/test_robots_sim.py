@@ -42,7 +42,7 @@ def test_identity_and_connection_guard():
         assert len(state.arms) == 2 and state.arms[0].q.shape == (7,)
         assert state.arms[0].ee_pose.shape == (4, 4)
         assert state.arms[0].gripper_width == pytest.approx(0.08, abs=1e-3)
-        wrist, elbow, shoulder = robot.subject_keypoints()
+        _, elbow, shoulder = robot.subject_keypoints()
         assert np.linalg.norm(shoulder - elbow) == pytest.approx(0.30)
         assert robot.snapshot().qpos.shape == (robot.scene.model.nq,)
     assert not robot.connected
@@ -88,7 +88,7 @@ def test_follow_tracks_a_path_and_stop_halts_within_a_cycle():
         times = np.linspace(0.0, 2.0, 41)
         line = here + np.outer(times / 2.0, [0.0, 0.0, 0.10])
         with pytest.raises(BackendError, match="starts"):
-            robot.follow(TimedPath(times=times, positions=(line + [0, 0, 0.1])[None], arms=(0,)))
+            robot.follow(TimedPath(times=times, positions=(line + np.array([0, 0, 0.1]))[None], arms=(0,)))
         robot.follow(TimedPath(times=times, positions=line[None], arms=(0,)))
         assert robot.mode is Mode.FOLLOW and not robot.motion_finished()
         states = _advance(robot, 1.0)
@@ -114,7 +114,7 @@ def test_a_finished_path_leaves_the_arms_holding_its_end():
         robot.set_mode(Mode.HOLD)
         here = robot.read_state().arms[1].ee_position
         times = np.array([0.0, 0.6])
-        end = here + [0.05, 0.0, 0.0]
+        end = here + np.array([0.05, 0.0, 0.0])
         robot.follow(TimedPath(times=times, positions=np.array([[here, end]]), arms=(1,)))
         states = _advance(robot, 1.2)
         assert robot.motion_finished() and robot.mode is Mode.HOLD
@@ -153,7 +153,7 @@ def test_realtime_pacing_does_not_run_ahead_of_the_clock():
 def test_a_diverged_simulation_is_reported_by_drain():
     with SimBackend(_free()) as robot:
         robot.drain()
-        robot._twin.data.qvel[:] = np.inf  # what a numerical blow-up looks like  # noqa: SLF001
-        with pytest.raises(BackendError, match="diverged|stopped"):
+        robot._twin.data.qvel[:] = np.inf  # a numerical blow-up
+        with pytest.raises(BackendError, match=r"diverged|stopped"):
             for _ in range(50):
                 robot.drain(timeout=0.2)

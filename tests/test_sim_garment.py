@@ -74,7 +74,7 @@ def test_linking_number_counts_passes_through_the_ring():
     assert linking_number(ring, LINE) == 1
     assert linking_number(ring, LINE[::-1]) == -1
     assert linking_number(ring[::-1], LINE) == -1
-    assert linking_number(ring + [0.0, 0.3, 0.0], LINE) == 0  # beside the line
+    assert linking_number(ring + np.array([0.0, 0.3, 0.0]), LINE) == 0  # beside the line
     assert linking_number(ring, LINE[:2] * [[1, 1, 1], [-0.1, 1, 1]]) == 0  # line ends before it
     # A crumpled, non-planar ring around the line still links it once.
     rng = np.random.default_rng(4)

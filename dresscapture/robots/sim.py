@@ -312,7 +312,7 @@ class SimBackend(Backend):
             self._mode = mode
 
     def guide(self, targets: Mapping[int, ArrayLike]) -> None:
-        twin = self._twin_or_raise()
+        self._twin_or_raise()
         checked = {}
         for arm, target in targets.items():
             if arm not in range(N_ARMS):
