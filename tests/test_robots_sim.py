@@ -88,7 +88,9 @@ def test_follow_tracks_a_path_and_stop_halts_within_a_cycle():
         times = np.linspace(0.0, 2.0, 41)
         line = here + np.outer(times / 2.0, [0.0, 0.0, 0.10])
         with pytest.raises(BackendError, match="starts"):
-            robot.follow(TimedPath(times=times, positions=(line + np.array([0, 0, 0.1]))[None], arms=(0,)))
+            robot.follow(
+                TimedPath(times=times, positions=(line + np.array([0, 0, 0.1]))[None], arms=(0,))
+            )
         robot.follow(TimedPath(times=times, positions=line[None], arms=(0,)))
         assert robot.mode is Mode.FOLLOW and not robot.motion_finished()
         states = _advance(robot, 1.0)

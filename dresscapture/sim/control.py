@@ -45,7 +45,7 @@ class ImpedanceGains:
     """
 
     stiffness: float = 1000.0
-    damping: float = 100.0
+    damping: float = 200.0
     rotational_stiffness: float = 40.0
     rotational_damping: float = 2.5
     force_limit: float = 20.0

@@ -18,6 +18,7 @@ import json
 import logging
 import multiprocessing
 import tempfile
+import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
@@ -28,6 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dresscapture.errors import DresscaptureError
+from dresscapture.geometry import DressingFrame
+from dresscapture.policy import BimanualPolicy, Demonstration, PostureOutOfRangeWarning
 from dresscapture.robots.sim import SimConfig
 from dresscapture.sim.trial import (
     ExpertDemo,
@@ -95,6 +98,8 @@ class Evaluation:
     demos: tuple[ExpertDemo, ...]
     trials: tuple[TrialRecord, ...]
     seed: int
+    sweep: tuple[float, float] = (np.pi / 2, -np.pi / 2)
+    """The azimuth range of arm 1 the paths were generated over, rad."""
 
     def summary(self) -> list[ConditionSummary]:
         """Mean, spread and range of effectiveness per condition, in Table I's order."""
@@ -113,19 +118,38 @@ class Evaluation:
         return out
 
 
-def _generate_with(policy: object, single: bool) -> Generator:
+def demonstrated_sweep(demos: Sequence[ExpertDemo]) -> tuple[float, float]:
+    """Median azimuth of arm 1 at the start and at the end of the demonstrations, rad.
+
+    The paper sweeps ``phi1`` from "about" +pi/2 to "about" -pi/2; generating over the sweep the
+    demonstrations actually covered reproduces where they ended (the expert pulls the armscye
+    slightly past the shoulder joint, to about -1.60 rad) instead of stopping a few centimetres
+    short of it.
+    """
+    starts, ends = [], []
+    for d in demos:
+        frame = DressingFrame.from_keypoints(*d.keypoints.as_tuple())
+        phi = frame.to_spherical(d.arm1[[0, -1]])[:, 2]
+        starts.append(phi[0])
+        ends.append(phi[1])
+    return float(np.median(starts)), float(np.median(ends))
+
+
+def _generate_with(policy: BimanualPolicy, single: bool, sweep: tuple[float, float]) -> Generator:
     def generate(keypoints: Keypoints) -> tuple[FloatArray, FloatArray | None]:
-        path = policy.generate(*keypoints.as_tuple(), n=200, single_arm=single)  # type: ignore[attr-defined]
+        with warnings.catch_warnings():  # a posture outside the trained range is still run
+            warnings.simplefilter("ignore", PostureOutOfRangeWarning)
+            path = policy.generate(
+                *keypoints.as_tuple(), n=200, single_arm=single, phi_start=sweep[0],
+                phi_end=sweep[1],
+            )  # fmt: skip
         return np.asarray(path.positions), np.asarray(path.position_covariances)
 
     return generate
 
 
-def train_policy(demos: Sequence[ExpertDemo], *, seed: int) -> object:
-    """Train the bimanual policy on expert demonstrations (``dresscapture.policy``)."""
-    from dresscapture.learning import Demonstration
-    from dresscapture.policy import BimanualPolicy
-
+def train_policy(demos: Sequence[ExpertDemo], *, seed: int) -> BimanualPolicy:
+    """Train the bimanual policy on expert demonstrations."""
     return BimanualPolicy.train(
         [
             Demonstration(
@@ -145,17 +169,17 @@ def _demo_job(psi_deg: float, seed: int, name: str) -> ExpertDemo:
 
 
 @functools.cache
-def _load_policy(path: str) -> object:
-    from dresscapture.policy import BimanualPolicy
-
+def _load_policy(path: str) -> BimanualPolicy:
     return BimanualPolicy.load(Path(path))
 
 
-def _trial_job(policy_file: str, garment: str, arms: str, psi_deg: float, seed: int) -> TrialRecord:
+def _trial_job(
+    policy_file: str, sweep: tuple[float, float], garment: str, arms: str, psi_deg: float, seed: int
+) -> TrialRecord:
     single = arms == "single"
     config = SimConfig.posture(psi_deg, garment, realtime=False, seed=seed)
     result = run_path_trial(
-        config, _generate_with(_load_policy(policy_file), single),
+        config, _generate_with(_load_policy(policy_file), single, sweep),
         arms=(0,) if single else (0, 1), seed=seed,
     )  # fmt: skip
     return TrialRecord(
@@ -230,12 +254,12 @@ def run_evaluation(
         lambda d: report(f"demonstration {d.name}: {100 * d.outcome.effectiveness:.0f} %"),
     )
     policy = train_policy(demos, seed=seed)
-    report("policy trained")
+    sweep = demonstrated_sweep(demos)
+    report(f"policy trained; phi1 swept {sweep[0]:.3f} -> {sweep[1]:.3f} rad")
     with tempfile.TemporaryDirectory(prefix="dresscapture-eval-") as tmp:
-        policy_file = str(Path(tmp) / "policy")
-        policy.save(Path(policy_file))  # type: ignore[attr-defined]
+        policy_file = str(policy.save(Path(tmp) / "policy.npz"))
         trial_jobs: list[tuple[Callable[..., TrialRecord], tuple[object, ...]]] = [
-            (_trial_job, (policy_file, *args)) for args in trial_args
+            (_trial_job, (policy_file, sweep, *args)) for args in trial_args
         ]
         records = _run_jobs(
             trial_jobs,
@@ -245,7 +269,7 @@ def run_evaluation(
                 + (" (fell off)" if t.fell_off else "")
             ),
         )
-    return Evaluation(demos=tuple(demos), trials=tuple(records), seed=seed)
+    return Evaluation(demos=tuple(demos), trials=tuple(records), seed=seed, sweep=sweep)
 
 
 def format_table(evaluation: Evaluation) -> str:
@@ -266,6 +290,9 @@ def format_table(evaluation: Evaluation) -> str:
         )
     demos = ", ".join(f"{100 * d.outcome.effectiveness:.0f}" for d in evaluation.demos)
     lines.append(f"expert demonstrations (tight, dual): {demos} %")
+    lines.append(
+        f"paths generated for phi1 from {evaluation.sweep[0]:.3f} to {evaluation.sweep[1]:.3f} rad"
+    )
     return "\n".join(lines)
 
 

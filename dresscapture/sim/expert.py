@@ -252,7 +252,8 @@ def centre_path(
         n = max(int(np.linalg.norm(q - p) / 0.002), 2)
         return p + np.linspace(0, 1, n, endpoint=False)[:, None] * (q - p)
 
-    u = np.linspace(0, 1, 60, endpoint=False)[:, None]
+    bend = np.linalg.norm(control - a) + np.linalg.norm(b - control)  # bounds the arc length
+    u = np.linspace(0, 1, max(int(bend / 0.002), 20), endpoint=False)[:, None]
     corner = (1 - u) ** 2 * a + 2 * u * (1 - u) * control + u**2 * b
     points = np.concatenate([line(wrist, a), corner, line(b, end), end[None]])
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])

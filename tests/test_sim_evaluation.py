@@ -1,0 +1,73 @@
+"""The paper's experiment on the twin: expert demonstrations → policy → replays, measured.
+
+The default suite runs it at a reduced size through the CLI (three demonstration postures, two
+trials per condition); ``-m full`` runs the paper's size (8 demonstrations, 12/12/8/8 trials).
+"""
+
+from __future__ import annotations
+
+import json
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+from dresscapture.cli import main
+from dresscapture.sim.evaluation import CONDITIONS
+
+KEYS = {"garment", "arms", "psi_deg", "effectiveness"}
+
+
+def _means(rows: list[dict]) -> dict[tuple[str, str], float]:
+    out = {}
+    for garment, arms, _ in CONDITIONS:
+        values = [r["effectiveness"] for r in rows if (r["garment"], r["arms"]) == (garment, arms)]
+        out[(garment, arms)] = float(np.mean(values))
+    return out
+
+
+def _check_files(out, counts) -> list[dict]:
+    rows = json.loads((out / "evaluation.json").read_text())
+    assert isinstance(rows, list) and all(set(r) >= KEYS for r in rows)
+    for (garment, arms, _), n in zip(CONDITIONS, counts, strict=True):
+        mine = [r for r in rows if (r["garment"], r["arms"]) == (garment, arms)]
+        assert len(mine) == n
+    for r in rows:
+        assert r["garment"] in ("tight", "loose") and r["arms"] in ("dual", "single")
+        assert 120.0 <= r["psi_deg"] <= 150.0
+        assert np.isfinite(r["effectiveness"]) and -0.5 < r["effectiveness"] < 1.5
+        assert r["effectiveness"] == 0.0 or not r["fell_off"]
+    image = matplotlib.image.imread(out / "evaluation.png")
+    assert image.shape[0] > 300 and image.shape[1] > 600 and image[..., :3].std() > 0.05
+    assert "paper mean" in (out / "table.txt").read_text()
+    return rows
+
+
+def test_expert_demonstrations_train_a_policy_whose_replays_show_the_papers_pattern(
+    tmp_path, capsys
+):
+    out = tmp_path / "eval"
+    args = ["evaluate", "--out", str(out), "--trials", "2", "--demos", "3", "--workers", "2"]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "tight dual" in printed and "evaluation.json" in printed
+    means = _means(_check_files(out, (2, 2, 2, 2)))
+    # Two grippers dress both garments; one gripper fails on the tight one, and does worse than
+    # two on the loose one. Small samples: the margins are the physics', not statistics.
+    assert means[("tight", "dual")] >= 0.85
+    assert means[("loose", "dual")] >= 0.85
+    assert means[("tight", "single")] <= 0.6
+    assert means[("loose", "single")] < means[("loose", "dual")]
+
+
+@pytest.mark.full
+def test_table_one_at_the_papers_size(tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert main(["evaluate", "--out", str(out), "--seed", "0"]) == 0
+    print(capsys.readouterr().out)  # the table, for the report
+    means = _means(_check_files(out, (12, 12, 8, 8)))
+    assert means[("tight", "dual")] >= 0.90
+    assert means[("tight", "single")] <= 0.70
+    assert means[("loose", "dual")] >= 0.90
+    assert means[("tight", "single")] < means[("tight", "dual")]
+    assert means[("loose", "single")] < means[("loose", "dual")]
