@@ -193,7 +193,7 @@ class ExpertStyle:
 
     speed: float = 0.10
     lag: float = 0.0
-    overshoot: float = 0.03
+    overshoot: float = 0.06
     elbow_rounding: float = 0.07
     elbow_bulge: float = 0.03
     spread: tuple[float, float] = (1.0, 1.0)
@@ -207,7 +207,7 @@ class ExpertStyle:
         return cls(
             speed=float(rng.uniform(0.085, 0.12)),
             lag=float(rng.uniform(-0.35, 0.35)),
-            overshoot=float(rng.uniform(0.02, 0.05)),
+            overshoot=float(rng.uniform(0.05, 0.08)),
             elbow_rounding=float(rng.uniform(0.05, 0.09)),
             elbow_bulge=float(rng.uniform(0.02, 0.045)),
             spread=(float(rng.uniform(0.95, 1.08)), float(rng.uniform(0.95, 1.08))),
