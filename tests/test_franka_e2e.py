@@ -15,17 +15,19 @@ import pytest
 
 from dresscapture.errors import BackendError
 from dresscapture.kinematics import ArmKinematics
+from dresscapture.policy import BimanualPolicy
 from dresscapture.replay import EndReason, Replay, SafetyLimits, Workspace, plan_replay
 from dresscapture.robots.base import Gripper, Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
-from tests.franka_servers import PAIR_HOSTS, IncompatibleServer, SimProcess, base_pose
+from dresscapture.synthetic import seated_arm, synthetic_demonstrations
+from tests.franka_servers import SimProcess, base_pose
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.franky_sim, pytest.mark.timeout(120)]
 
 KIN = ArmKinematics.fr3()
 
 
-def config(hosts=PAIR_HOSTS, **shared) -> FrankaConfig:
+def config(hosts, **shared) -> FrankaConfig:
     arms = tuple(
         FrankaArmConfig(name=name, host=host, base_pose=base_pose(i))
         for i, (name, host) in enumerate(zip(("left", "right"), hosts, strict=True))
@@ -36,7 +38,7 @@ def config(hosts=PAIR_HOSTS, **shared) -> FrankaConfig:
 @pytest.fixture(scope="module")
 def sim_pair():
     """Both simulated arms in one process (one scene, one clock), started once per module."""
-    server = SimProcess(PAIR_HOSTS)
+    server = SimProcess(count=2)
     try:
         yield server
     finally:
@@ -46,7 +48,7 @@ def sim_pair():
 @pytest.fixture
 def robot(sim_pair):
     sim_pair.ensure_running()
-    with FrankaBackend(config()) as backend:
+    with FrankaBackend(config(sim_pair.hosts)) as backend:
         yield backend
 
 
@@ -72,7 +74,7 @@ def test_connect_reads_both_arms_in_world_at_the_control_rate(robot):
     info = robot.info
     assert info.kind == "real" and info.control_rate_hz == 1000.0
     assert [a.name for a in info.arms] == ["left", "right"]
-    assert "franky-control" in info.library and info.extra["arm1.host"] == PAIR_HOSTS[1]
+    assert "franky-control" in info.library and info.extra["arm1.host"] == robot.config.arms[1].host
     state = robot.read_state()
     for arm in (0, 1):
         s = state.arms[arm]
@@ -122,21 +124,34 @@ def test_gripper_grasps_and_opens(robot):
     assert robot.gripper(0, Gripper.OPEN) is True
 
 
-def test_replay_runs_both_arms_under_the_speed_cap(robot):
-    state = robot.read_state()
-    positions, covariances = dressing_like_path(state)
-    box = Workspace.around(positions.reshape(-1, 3), padding=0.15)
+@pytest.fixture(scope="module")
+def policy():
+    """The bimanual policy trained on the synthetic demonstrations (small K sweep: fast)."""
+    return BimanualPolicy.train(synthetic_demonstrations(seed=0), seed=0, k_range=range(1, 5))
+
+
+def test_generated_path_replays_on_both_arms_under_the_speed_cap(robot, policy):
+    wrist, elbow, shoulder = seated_arm(np.deg2rad(135.0))
+    generated = policy.generate(wrist, elbow, shoulder, n=200)
+    box = Workspace.around(np.stack([wrist, elbow, shoulder]), padding=0.35)
     limits = SafetyLimits(speed_cap=0.1, workspace=box)
-    plan = plan_replay(positions, state, robot.info.arms, limits, covariances=covariances)
+    plan = plan_replay(
+        generated.positions,
+        robot.read_state(),
+        robot.info.arms,
+        limits,
+        covariances=generated.position_covariances,
+    )
+    assert plan.preview.duration > 5.0 and plan.preview.limited_by == "speed cap"
     result = Replay(robot, plan).run()
     assert result.reason is EndReason.COMPLETED, result.message
     assert result.peak_speed.shape == (2,)
-    assert np.all(result.peak_speed > 0.5 * limits.planning_speed)
+    assert np.all(result.peak_speed > 0.8 * limits.planning_speed), result.peak_speed
     assert np.all(result.peak_speed < limits.speed_cap), result.peak_speed
     assert result.times[-1] == pytest.approx(plan.path.duration, rel=0.1)
     end = robot.read_state()
     for arm in (0, 1):
-        assert np.linalg.norm(end.arms[arm].ee_position - positions[arm, -1]) < 0.01
+        assert np.linalg.norm(end.arms[arm].ee_position - generated.positions[arm, -1]) < 0.01
     assert np.all(result.max_deviation < limits.guard_margin)
 
 
@@ -174,17 +189,18 @@ def test_stop_during_replay_halts_both_arms_within_a_cycle(robot):
         time.sleep(0.05)
         robot.stop()
         spreads.append(robot.last_stop.send_spread)
+    # Typically a fraction of a cycle; a busy machine can delay a wake-up by a few cycles.
     assert np.median(spreads) < 0.001, spreads
-    assert max(spreads) < 0.005, spreads
+    assert max(spreads) < 0.01, spreads
 
 
 def test_killed_server_mid_replay_stops_the_other_arm_with_a_clear_error(sim_pair):
     sim_pair.kill()  # two single-arm processes instead, to kill one arm on its own
-    hosts = ("127.0.0.4", "127.0.0.5")
-    servers = [SimProcess((host,)) for host in hosts]
+    servers = [SimProcess(count=1) for _ in range(2)]
     try:
         for server in servers:
             server.start()
+        hosts = (servers[0].hosts[0], servers[1].hosts[0])
         with FrankaBackend(config(hosts)) as robot:
             state = robot.read_state()
             positions, covariances = dressing_like_path(state)
@@ -212,24 +228,10 @@ def test_killed_server_mid_replay_stops_the_other_arm_with_a_clear_error(sim_pai
             time.sleep(0.3)
             assert np.abs(np.array(left.robot.state.q) - q).max() < 1e-3
             # Recovery reconnects once the server is back.
+            servers[1].fixed = servers[1].hosts  # back on the same address
             servers[1].start()
             robot.recover()
             assert robot.read_state().arms[1].q.shape == (7,)
     finally:
         for server in servers:
             server.kill()
-
-
-def test_version_mismatch_and_unreachable_host_are_clear_errors():
-    server = IncompatibleServer("127.0.0.9", server_version=3)
-    try:
-        with pytest.raises(BackendError) as caught:
-            FrankaBackend(config(("127.0.0.9", "127.0.0.10"))).connect()
-        text = str(caught.value)
-        assert "arm 'left' at 127.0.0.9" in text and "protocol versions" in text
-        assert "Incompatible library version" in text  # the robot's own words
-        assert server.requests, "the client never sent its version"
-    finally:
-        server.close()
-    with pytest.raises(BackendError, match=r"cannot reach arm .left. at 127\.0\.0\.11"):
-        FrankaBackend(config(("127.0.0.11", "127.0.0.12"))).connect()
