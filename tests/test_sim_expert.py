@@ -61,8 +61,9 @@ def test_demonstration_sweeps_the_azimuth_with_coupled_arms(demo):
     for sph in (one, two):
         assert sph[0, 2] == pytest.approx(np.pi / 2, abs=0.15)
         assert sph[-1, 2] == pytest.approx(-np.pi / 2, abs=0.15)
-        steps = np.diff(sph[::50, 2])
-        assert np.mean(steps < 0) > 0.9  # falls from wrist to shoulder
+        # Falls from wrist to shoulder: the hand's tremor reverses it only by a little.
+        steps = np.diff(sph[::25, 2])
+        assert steps[steps > 0].sum() < 0.05 * (sph[0, 2] - sph[-1, 2])
     # The arms stand on either side of the arm plane, and their azimuths move together without
     # being the same.
     assert np.median(one[:, 1]) < np.pi / 2 < np.median(two[:, 1])
