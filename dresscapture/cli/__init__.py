@@ -26,6 +26,9 @@ from dresscapture.errors import DresscaptureError
 _COMMAND_MODULES = (
     "dresscapture.cli.demo",
     "dresscapture.cli.evaluate",
+    "dresscapture.cli.record",
+    "dresscapture.cli.sessions",
+    "dresscapture.cli.train",
     "dresscapture.cli.robot",
     "dresscapture.cli.replay",
 )

@@ -1,0 +1,364 @@
+"""Writing one session file while it is recorded.
+
+The file is an MCAP file (``mcap`` package) with zstd-compressed, indexed chunks. Chunks are
+closed by time — :meth:`SessionWriter.flush`, every ``chunk_interval`` seconds — not only by
+size, so a writer killed at any moment (SIGKILL, or power loss after the last fsync) loses about
+that interval: everything before the last complete chunk is recovered by
+:func:`dresscapture.session.recover.recover_session`.
+
+Write errors (a full disk above all) stop the writer: the file is truncated to the end of the
+last complete record, an end record and a footer are appended when the space allows, and
+:class:`SessionWriteError` (:class:`DiskFullError` for a full disk) says what happened. The
+result is a valid MCAP file holding every complete chunk.
+
+A :class:`SessionWriter` belongs to one thread (the recorder's writer thread); it is not
+thread-safe.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, IndexType, Writer
+
+from dresscapture import __version__
+from dresscapture.errors import SessionError
+from dresscapture.robots.base import BackendInfo, GarmentState, RobotState, TimedPath
+from dresscapture.session import foxglove as fg
+from dresscapture.session import messages
+from dresscapture.session import schemas as sc
+from dresscapture.session.keypoints import KeypointSet
+from dresscapture.session.metadata import (
+    META_BACKEND,
+    META_KEYPOINTS,
+    META_RECORDING,
+    META_SESSION,
+    META_TRIAL,
+    ClockOrigin,
+    backend_metadata,
+    session_metadata,
+)
+from dresscapture.session.records import EndReason, EventKind, RecordingStats, TrialInfo
+from dresscapture.session.sink import FileSink, Syncer, fsync_dir
+from dresscapture.session.view import FoxgloveView
+
+_log = logging.getLogger(__name__)
+
+_DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+#: Bytes kept allocated past the end of a file being written for its end record, plus an
+#: estimate of its summary section per chunk (chunk index and statistics).
+_END_RESERVE = 64 * 1024
+_SUMMARY_PER_CHUNK = 160
+
+
+class SessionWriteError(SessionError):
+    """Writing a session file failed; the file keeps everything up to its last complete chunk."""
+
+
+class DiskFullError(SessionWriteError):
+    """The disk (or quota, or file-size limit) ran out while recording."""
+
+
+@dataclass(frozen=True)
+class WriterConfig:
+    """How a session file is written."""
+
+    chunk_interval: float = 0.02
+    """Seconds between chunk closes (:meth:`SessionWriter.flush`); bounds what a killed writer
+    loses."""
+    chunk_size: int = 1 << 20
+    """Also close a chunk once it holds this many uncompressed bytes."""
+    fsync_interval: float = 1.0
+    """fsync the file this often (on a thread of its own), s; bounds what a power loss
+    loses."""
+    viz_rate_hz: float = 20.0
+    """Rate of the Foxglove channels (``/tf``, end-effector poses), Hz."""
+    path_rate_hz: float = 10.0
+    """Points per second of the end-effector paths drawn in ``/scene/paths``."""
+    path_block: float = 5.0
+    """Seconds of path per scene entity (see :func:`foxglove.path_segment`)."""
+    path_update: float = 0.5
+    """How often the newest path block is rewritten, s."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "chunk_interval",
+            "fsync_interval",
+            "viz_rate_hz",
+            "path_rate_hz",
+            "path_block",
+            "path_update",
+        ):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.chunk_size < 1024:
+            raise ValueError(f"chunk_size must be at least 1024 bytes, got {self.chunk_size}")
+
+
+def _raise(error: OSError) -> None:
+    raise error
+
+
+def _pack(message: Any) -> bytes:
+    data: bytes = message.SerializeToString()
+    return data
+
+
+class SessionWriter:
+    """Write one session file; use as a context manager or call :meth:`close`."""
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        session_id: str,
+        trial: TrialInfo,
+        backend: BackendInfo,
+        origin: ClockOrigin,
+        config: WriterConfig | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.config = config or WriterConfig()
+        self.origin = origin
+        self._backend = backend
+        try:
+            self._sink = FileSink(self.path)
+        except FileExistsError as error:
+            raise SessionWriteError(
+                f"{self.path} already exists; a session file is never overwritten"
+            ) from error
+        except OSError as error:
+            raise SessionWriteError(
+                f"cannot create {self.path} ({error.strerror}); check the store folder"
+            ) from error
+        self._closed = False
+        self.error: SessionWriteError | None = None
+        self.samples = 0
+        self.max_gap = 0.0
+        self.first_time: float | None = None
+        self.last_time: float | None = None
+        self._view = FoxgloveView(backend, self.config)
+        self._mcap = Writer(
+            self._sink,  # type: ignore[arg-type]  # a file-like object with write/tell/flush
+            chunk_size=self.config.chunk_size,
+            compression=CompressionType.ZSTD,
+            index_types=IndexType.ALL,
+        )
+        self._channels: dict[str, int] = {}
+        try:
+            self._guard(self._start, session_id, trial)
+        except SessionWriteError:  # nothing recorded yet: leave no half-made file behind
+            os.close(self._sink.fd)
+            self.path.unlink(missing_ok=True)
+            raise
+        self._state_channel = self._channels[sc.ROBOT_STATE]
+        self._chunks = 0
+        self.disk_full: DiskFullError | None = None
+        try:
+            self._reserve_end()
+        except DiskFullError:  # no room even to start: leave no file behind
+            os.close(self._sink.fd)
+            self.path.unlink(missing_ok=True)
+            raise
+        self._syncer = Syncer(self._sink.fd, self.config.fsync_interval)
+
+    # -- setup -------------------------------------------------------------------------------
+
+    def _start(self, session_id: str, trial: TrialInfo) -> None:
+        self._mcap.start(profile="", library=f"dresscapture {__version__}")
+        schema_ids: dict[str, int] = {}
+        for topic in sc.TOPICS.values():
+            name = topic.schema_name
+            if name not in schema_ids:
+                data = sc.schema_data(name)
+                schema_ids[name] = self._mcap.register_schema(name, SchemaEncoding.Protobuf, data)
+            self._channels[topic.name] = self._mcap.register_channel(
+                topic.name, MessageEncoding.Protobuf, schema_ids[name]
+            )
+        self._mcap.add_metadata(META_SESSION, session_metadata(session_id, self.origin))
+        self._mcap.add_metadata(META_TRIAL, trial.to_metadata())
+        self._mcap.add_metadata(META_BACKEND, backend_metadata(self._backend))
+        os.fsync(self._sink.fd)
+
+    def _guard(self, func: Any, *args: Any) -> None:
+        """Run a write; turn an OSError into a :class:`SessionWriteError` and stop writing."""
+        if self.error is not None:
+            raise self.error
+        if self._closed:
+            raise SessionWriteError(f"{self.path.name} is already closed")
+        try:
+            func(*args)
+        except OSError as error:
+            at = f"t = {self.last_time:.3f} s" if self.last_time is not None else "the start"
+            if error.errno in _DISK_FULL_ERRNOS:
+                self.error = DiskFullError(
+                    f"{self._full(error)}; recording stopped at {at} and {self.path.name} "
+                    "keeps everything up to its last complete chunk. Free some space (or "
+                    "record into another --store) and record again."
+                )
+            else:
+                self.error = SessionWriteError(
+                    f"writing {self.path} failed at {at}: {error}; the file keeps everything "
+                    "up to its last complete chunk. Check the disk, then record again."
+                )
+            raise self.error from error
+
+    def _full(self, error: OSError) -> str:
+        if error.errno == errno.EFBIG:
+            return f"{self.path.name} reached the file-size limit ({error.strerror})"
+        if error.errno == errno.EDQUOT:
+            return f"the disk quota of {self.path.parent} is used up ({error.strerror})"
+        return f"the disk holding {self.path.parent} is full ({error.strerror})"
+
+    def _put(self, topic: str, log_time: int, data: bytes, sequence: int = 0) -> None:
+        self._mcap.add_message(self._channels[topic], log_time, data, log_time, sequence)
+
+    # -- messages ----------------------------------------------------------------------------
+
+    def write_state(self, state: RobotState) -> None:
+        """One control cycle of both arms (and, decimated, its Foxglove view)."""
+        self._guard(self._write_state, state)
+
+    def _write_state(self, state: RobotState) -> None:
+        t = state.time
+        log_time = self.origin.log_time(t)
+        data = messages.robot_state(state)
+        self._mcap.add_message(
+            self._state_channel, log_time, data, log_time, state.seq & 0xFFFFFFFF
+        )
+        if self.last_time is not None:
+            self.max_gap = max(self.max_gap, t - self.last_time)
+        else:
+            self.first_time = t
+        self.last_time = t
+        self.samples += 1
+        for topic, view_data in self._view.messages(state, log_time):
+            self._put(topic, log_time, view_data)
+
+    def write_event(
+        self, time_s: float, kind: EventKind, message: str = "", **fields: object
+    ) -> None:
+        """An event on ``/events`` (extra ``fields`` are stored as text key/value pairs)."""
+        data = messages.event(time_s, kind, message, fields)
+        self._guard(self._put, "/events", self.origin.log_time(time_s), data)
+
+    def write_keypoints(self, keypoints: KeypointSet, time_s: float) -> None:
+        """The keypoints, ψ and dressing frame (channel, metadata record and 3-D scene)."""
+
+        def write() -> None:
+            log_time = self.origin.log_time(time_s)
+            self._put("/keypoints", log_time, messages.keypoint_set(keypoints, time_s))
+            self._put("/scene/arm", log_time, _pack(fg.arm_scene(log_time, keypoints)))
+            self._mcap.add_metadata(META_KEYPOINTS, keypoints.to_metadata())
+            self._view.set_keypoints(keypoints)
+
+        self._guard(write)
+
+    def write_garment(self, garment: GarmentState) -> None:
+        """The twin's garment state (channel and armscye ring in the 3-D scene)."""
+
+        def write() -> None:
+            log_time = self.origin.log_time(garment.time)
+            self._put("/garment", log_time, messages.garment_state(garment))
+            if len(garment.armscye) >= 2:
+                scene = fg.garment_scene(log_time, garment.armscye)
+                self._put("/scene/garment", log_time, _pack(scene))
+
+        self._guard(write)
+
+    def write_path(self, time_s: float, path: TimedPath, source: str) -> None:
+        """The path a replay executes (``/path/generated`` and a line per arm in the scene)."""
+
+        def write() -> None:
+            log_time = self.origin.log_time(time_s)
+            self._put("/path/generated", log_time, messages.generated_path(time_s, path, source))
+            lines = [(arm, path.positions_of(arm)) for arm in path.arms]
+            self._put("/scene/paths", log_time, _pack(fg.generated_path_scene(log_time, lines)))
+
+        self._guard(write)
+
+    def write_status(self, time_s: float, counters: Mapping[str, float]) -> None:
+        """Recording counters on ``/capture/status`` (fields of ``CaptureStatus``)."""
+        data = messages.capture_status(time_s, counters)
+        self._guard(self._put, "/capture/status", self.origin.log_time(time_s), data)
+
+    # -- chunks, durability, end -------------------------------------------------------------
+
+    def flush(self) -> None:
+        """Close the open chunk: everything written so far is then recoverable after a kill.
+        The recorder calls it every ``chunk_interval``.
+
+        Raises :class:`DiskFullError` when the room kept for the file's end can no longer be
+        reserved: stop writing then and :meth:`close` — the file still closes normally.
+        """
+        self._guard(self._mcap.flush)
+        self._chunks += 1
+        if self._syncer.error is not None:  # e.g. ENOSPC reported at writeback
+            self._guard(_raise, self._syncer.error)
+        self._reserve_end()
+
+    def _reserve_end(self) -> None:
+        """Keep room for the end record and the summary (it grows with the chunk count)."""
+        try:
+            self._sink.reserve(_END_RESERVE + _SUMMARY_PER_CHUNK * self._chunks)
+        except OSError as error:
+            at = f"t = {self.last_time:.3f} s" if self.last_time is not None else "the start"
+            self.disk_full = DiskFullError(
+                f"{self._full(error)}; recording stopped at {at} and {self.path.name} was "
+                "closed normally with everything recorded until then. Free some space (or "
+                "record into another --store) and record again."
+            )
+            raise self.disk_full from error
+
+    def close(self, stats: RecordingStats) -> None:
+        """Write the end record and the summary, fsync and close. Safe to call twice.
+
+        After a write error the file is cut back to its last complete record and closed with
+        an end record and a footer (without summary) when there is room for them.
+        """
+        if self._closed:
+            return
+        self._syncer.stop()
+        try:
+            if self.error is None:
+                self._guard(self._mcap.flush)  # the last chunk first: kept even if the end fails
+                before = self._sink.good
+                try:
+                    self._guard(self._mcap.add_metadata, META_RECORDING, stats.to_metadata())
+                    self._guard(self._mcap.finish)
+                    self._sink.release_reserve()
+                    os.fsync(self._sink.fd)
+                except SessionWriteError:
+                    self._sink.truncate(before)
+                    raise
+            else:
+                self._finish_after_error(stats)
+        except SessionWriteError:
+            self._finish_after_error(stats)
+        finally:
+            self._closed = True
+            os.close(self._sink.fd)
+            fsync_dir(self.path.parent)
+
+    def _finish_after_error(self, stats: RecordingStats) -> None:
+        error = self.error
+        ended = EndReason.DISK_FULL if isinstance(error, DiskFullError) else EndReason.WRITE_ERROR
+        if stats.ended in (EndReason.DISK_FULL, EndReason.WRITE_ERROR, EndReason.BACKEND_ERROR):
+            ended = stats.ended
+        end = replace(stats, ended=ended, message=str(error) if error else stats.message)
+        try:
+            self._sink.end_after_error(META_RECORDING, end.to_metadata())
+        except OSError as tail_error:
+            _log.error(
+                "%s: no room for the end record (%s); the file ends after its last complete "
+                "chunk — `dresscapture sessions recover` rebuilds it",
+                self.path.name,
+                tail_error,
+            )
