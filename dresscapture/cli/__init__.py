@@ -25,6 +25,7 @@ from dresscapture.errors import DresscaptureError
 # Explicit, ordered list of the command modules (no import-time registration side effects).
 _COMMAND_MODULES = (
     "dresscapture.cli.demo",
+    "dresscapture.cli.evaluate",
     "dresscapture.cli.record",
     "dresscapture.cli.sessions",
     "dresscapture.cli.train",
