@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from dresscapture.robots.sim import SimBackend, SimConfig
 
 from dresscapture.capture import CaptureConfig, Recorder
 from dresscapture.metrics import as_percent
 from dresscapture.robots.base import Mode
+from dresscapture.robots.sim import SimBackend, SimConfig
 from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.reader import read_session
 from dresscapture.session.records import Garment, TrialInfo

@@ -125,13 +125,13 @@ class MainWindow(QtWidgets.QMainWindow):
             return policy_files.load_active(store)
 
         task = Task("load policy", work, self)
-        task.done.connect(lambda outcome: outcome is not None and self._show_loaded(outcome))
+        task.done.connect(self._show_loaded)
         task.failed.connect(lambda m: self.errors.show_error(f"The active policy: {m}"))
         self._policy_task = task
         task.start()
 
-    def _show_loaded(self, outcome: TrainingOutcome) -> None:
-        if self.policy is None:  # a retrain that finished meanwhile wins
+    def _show_loaded(self, outcome: TrainingOutcome | None) -> None:
+        if outcome is not None and self.policy is None:  # a retrain meanwhile wins
             self.training.show_outcome(outcome)
             self._on_policy(outcome)
 

@@ -132,7 +132,7 @@ class ReplayRunner:
         if use_twin_subject or self._keypoints() is None:
             if not self.is_twin:
                 raise BackendError("only the twin has a subject whose posture it knows")
-            return self.backend.subject_keypoints()  # type: ignore[union-attr, no-any-return]
+            return self.backend.subject_keypoints()  # type: ignore[union-attr]
         keypoints = self._keypoints()
         assert keypoints is not None
         return keypoints

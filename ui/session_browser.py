@@ -7,6 +7,8 @@ sessions list|show|annotate|discard|restore`` call); listing and reading run off
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,7 +21,7 @@ from dresscapture.session.records import EventKind
 from dresscapture.session.store import Listing, SessionFilter, SessionStore
 from ui.session_curves import SessionCurves
 from ui.session_table import SessionTableModel
-from ui.tasks import Report, Task, describe_error
+from ui.tasks import Report, Task, Work, describe_error
 
 FloatArray = NDArray[np.float64]
 #: Events drawn on a session's curves.
@@ -163,8 +165,13 @@ class SessionBrowser(QtWidgets.QWidget):
         for label, value in (("any garment", None), ("tight", "tight"), ("loose", "loose")):
             self.garment.addItem(label, value)
         self.kept = QtWidgets.QComboBox()
-        for label, value in (("kept and discarded", None), ("kept", True), ("discarded", False)):
-            self.kept.addItem(label, value)
+        kept_choices: tuple[tuple[str, bool | None], ...] = (
+            ("kept and discarded", None),
+            ("kept", True),
+            ("discarded", False),
+        )
+        for label, choice in kept_choices:
+            self.kept.addItem(label, choice)
         self.psi_min = self._psi_box(100.0)
         self.psi_max = self._psi_box(170.0)
         self.refresh_button = QtWidgets.QPushButton("Refresh")
@@ -255,9 +262,9 @@ class SessionBrowser(QtWidgets.QWidget):
             psi_max=float(np.deg2rad(self.psi_max.value())),
         )
 
-    def _run(self, name: str, work: object, on_done: object) -> None:
-        task = Task(name, work, self)  # type: ignore[arg-type]
-        task.done.connect(on_done)  # type: ignore[arg-type]
+    def _run(self, name: str, work: Work, on_done: Callable[[Any], None]) -> None:
+        task = Task(name, work, self)
+        task.done.connect(on_done)
         task.failed.connect(self.failed)
         task.ended.connect(lambda: self._tasks.discard(task))
         self._tasks.add(task)

@@ -29,18 +29,18 @@ FINE_SPEED = 0.015
 #: Farthest the target may lead the measured end effector, m.
 MAX_LEAD = 0.03
 
-_KEY_DIRECTIONS = {
-    QtCore.Qt.Key.Key_Up: (1.0, 0.0, 0.0),
-    QtCore.Qt.Key.Key_Down: (-1.0, 0.0, 0.0),
-    QtCore.Qt.Key.Key_Left: (0.0, 1.0, 0.0),
-    QtCore.Qt.Key.Key_Right: (0.0, -1.0, 0.0),
-    QtCore.Qt.Key.Key_PageUp: (0.0, 0.0, 1.0),
-    QtCore.Qt.Key.Key_PageDown: (0.0, 0.0, -1.0),
+_KEY_DIRECTIONS: dict[int, tuple[float, float, float]] = {
+    QtCore.Qt.Key.Key_Up.value: (1.0, 0.0, 0.0),
+    QtCore.Qt.Key.Key_Down.value: (-1.0, 0.0, 0.0),
+    QtCore.Qt.Key.Key_Left.value: (0.0, 1.0, 0.0),
+    QtCore.Qt.Key.Key_Right.value: (0.0, -1.0, 0.0),
+    QtCore.Qt.Key.Key_PageUp.value: (0.0, 0.0, 1.0),
+    QtCore.Qt.Key.Key_PageDown.value: (0.0, 0.0, -1.0),
 }
-_ARM_KEYS = {
-    QtCore.Qt.Key.Key_1: (0,),
-    QtCore.Qt.Key.Key_2: (1,),
-    QtCore.Qt.Key.Key_3: (0, 1),
+_ARM_KEYS: dict[int, tuple[int, ...]] = {
+    QtCore.Qt.Key.Key_1.value: (0,),
+    QtCore.Qt.Key.Key_2.value: (1,),
+    QtCore.Qt.Key.Key_3.value: (0, 1),
 }
 
 HELP = (
@@ -103,7 +103,9 @@ class Teleop:
     def velocity(self) -> FloatArray:
         """The commanded velocity now, world frame, m/s."""
         with self._lock:
-            direction = sum((np.array(_KEY_DIRECTIONS[k]) for k in self._held), np.zeros(3))
+            direction = np.zeros(3)
+            for key in self._held:
+                direction += np.asarray(_KEY_DIRECTIONS[key])
             speed = FINE_SPEED if self._fine else SPEED
         norm = float(np.linalg.norm(direction))
         return direction / norm * speed if norm > 0 else np.zeros(3)
