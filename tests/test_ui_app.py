@@ -132,7 +132,10 @@ def test_the_whole_loop_on_the_twin(qtbot, twin_store):
 
 def test_closing_mid_recording_keeps_every_sample(qtbot, tmp_path):
     make_application()
-    window = MainWindow(AppConfig(backend=BackendChoice(kind="synthetic"), store=tmp_path))
+    config = AppConfig(
+        backend=BackendChoice(kind="synthetic"), store=tmp_path, warm_up_training=False
+    )
+    window = MainWindow(config)
     qtbot.addWidget(window)
     window.show()
     window.start()

@@ -40,6 +40,8 @@ class AppConfig:
     backend: BackendChoice = field(default_factory=BackendChoice)
     store: Path = Path("sessions")
     operator: str = ""
+    warm_up_training: bool = True
+    """Start the training worker processes at once, so the first retrain does not wait."""
 
 
 class MainWindow(QtWidgets.QMainWindow):
@@ -102,7 +104,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.sessions.refresh()
         self._load_policy()
         self._connect(self.config.backend)
-        self._warm_up_training()
+        if self.config.warm_up_training:
+            self._warm_up_training()
 
     def _warm_up_training(self) -> None:
         """Start the training worker processes now, so the first retrain does not wait for
