@@ -54,9 +54,13 @@ def open_pair(
     args: argparse.Namespace, *, require_calibration: bool = True
 ) -> tuple[FrankaBackend, RobotFile]:
     """The :class:`FrankaBackend` and robot file named by ``args`` (not connected yet)."""
+    from dresscapture.capture import raise_process_priority
     from dresscapture.robots.franka import FrankaBackend
     from dresscapture.robots.franka.robot_file import load_robot_file
 
+    # Every thread of a process driving the arms at raised priority (where permitted): one
+    # holding the interpreter lock at normal priority would hold up the 1 kHz state readers.
+    raise_process_priority()
     robot_file = load_robot_file(args.robots, require_calibration=require_calibration)
     config = robot_file.config
     if args.no_realtime:

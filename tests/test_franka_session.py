@@ -1,0 +1,163 @@
+"""The real-arm backend with the session store: kinesthetic recording, keypoints, replays.
+
+Through the real bindings against simulated FR3 servers (franky-sim), into real MCAP files
+read back with the session reader.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from dresscapture.capture import Recorder, raise_process_priority
+from dresscapture.errors import BackendError
+from dresscapture.replay import EndReason, Replay, SafetyLimits, plan_replay
+from dresscapture.replay.recording import ReplayRecording
+from dresscapture.robots.base import Mode
+from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
+from dresscapture.session.reader import read_session
+from dresscapture.session.records import EndReason as SessionEnd
+from dresscapture.session.records import EventKind, Garment, TrialInfo
+from dresscapture.session.store import SessionStore
+from tests.franka_servers import SimProcess, base_pose
+
+pytestmark = [pytest.mark.franky_sim, pytest.mark.timeout(180)]
+
+TRIAL = TrialInfo(garment=Garment(kind="tight", armscye_circumference=0.30), operator="test")
+#: A bent arm (world, m) that arm 0 of the simulated pair reaches.
+PERSON = {"wrist": [0.33, 0.1, 0.80], "elbow": [0.45, 0.1, 0.86], "shoulder": [0.57, 0.1, 0.80]}
+TOOL = np.array([0.0, 0.0, 0.02])  # a 2 cm pointer along the hand's axis
+
+
+def config(hosts) -> FrankaConfig:
+    arms = tuple(
+        FrankaArmConfig(name=name, host=host, base_pose=base_pose(i))
+        for i, (name, host) in enumerate(zip(("left", "right"), hosts, strict=True))
+    )
+    return FrankaConfig(arms=arms, realtime=False)
+
+
+@pytest.fixture(autouse=True)
+def recording_priority():
+    """Run this test's threads as ``dresscapture record`` runs its process (nice -10, where
+    permitted): a recorder thread holding the interpreter lock at normal priority on a busy
+    machine would hold up the backend's realtime state readers."""
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    raise_process_priority()
+    yield
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, before)
+
+
+@pytest.fixture(scope="module")
+def sim_pair():
+    server = SimProcess(count=2)
+    server.start()
+    try:
+        yield server
+    finally:
+        server.kill()
+
+
+def bring_tool_to(backend, arm: int, point: np.ndarray) -> None:
+    """Move ``arm`` (backend.follow only: the recorder is the one draining) so that the tool tip
+    is at ``point``; the hand keeps its orientation."""
+    state = backend.read_state()
+    rotation = state.arms[arm].ee_pose[:3, :3]
+    target = point - rotation @ TOOL
+    start = state.arms[arm].ee_position
+    steps = np.linspace(0.0, 1.0, 60)[:, None]
+    plan = plan_replay(
+        (start + steps * (target - start))[None], state, backend.info.arms, SafetyLimits(),
+        arms=(arm,),
+    )  # fmt: skip
+    backend.follow(plan.path)
+    deadline = time.monotonic() + plan.path.duration + 5.0
+    while not backend.motion_finished():
+        assert time.monotonic() < deadline, "the arm did not arrive"
+        time.sleep(0.02)
+    time.sleep(0.3)  # settle before the operator "presses Enter"
+
+
+def test_ten_seconds_of_guiding_and_touched_keypoints_recorded_into_a_session(sim_pair, tmp_path):
+    store = SessionStore(tmp_path / "sessions")
+    with FrankaBackend(config(sim_pair.hosts)) as backend:
+        backend.set_mode(Mode.GUIDING)
+        recorder = Recorder(backend, store, trial=TRIAL)
+        recorder.start()
+        time.sleep(11.0)  # both arms in zero-torque mode
+        for name, point in PERSON.items():
+            bring_tool_to(backend, 0, np.array(point))
+            recorder.capture_keypoint(name, arm=0, tool_offset=TOOL)
+        backend.set_mode(Mode.GUIDING)
+        time.sleep(0.5)
+        result = recorder.stop()
+    stats = result.stats
+    assert stats.ended is SessionEnd.STOPPED
+    assert stats.duration > 12.0
+    session = read_session(result.path)
+    assert session.summary.samples == stats.samples
+    for arm in session.arms:
+        assert len(arm) == stats.samples
+    # 10 s in zero-torque mode, from half a second after the recorder started (its start-up
+    # briefly competes with the state readers): every few cycles on disk, and with nobody
+    # guiding them the gravity-compensated arms stayed where they were.
+    seq, t = session.arms[0].seq, session.arms[0].time
+    guided = (t >= t[0] + 0.5) & (t < t[0] + 10.5)
+    gaps = np.diff(seq[guided])
+    assert gaps.max() <= 10, f"largest gap {gaps.max()} cycles"
+    assert guided.sum() >= 0.97 * (seq[guided][-1] - seq[guided][0] + 1)
+    assert np.ptp(session.arms[1].ee_position[guided], axis=0).max() < 0.01
+    # Switching modes to bring the tool to each keypoint pauses the stream only briefly.
+    assert stats.max_gap < 0.5
+    keypoints = session.summary.keypoints
+    assert keypoints is not None
+    for name, point in PERSON.items():
+        touched = getattr(keypoints, name)
+        assert touched.arm == 0
+        np.testing.assert_allclose(touched.tool_offset, TOOL)
+        assert np.linalg.norm(touched.position - np.array(point)) < 0.003
+    assert abs(np.rad2deg(keypoints.psi) - 126.9) < 1.0
+
+
+def test_replay_recorded_and_a_server_killed_mid_replay_leaves_a_valid_session(tmp_path):
+    store = SessionStore(tmp_path / "sessions")
+    servers = [SimProcess(count=1) for _ in range(2)]
+    try:
+        for server in servers:
+            server.start()
+        with FrankaBackend(config((servers[0].hosts[0], servers[1].hosts[0]))) as backend:
+            state = backend.read_state()
+            s = np.linspace(0.0, 1.0, 200)[:, None]
+            positions = np.stack(
+                [state.arms[a].ee_position + s * np.array([-0.25, 0.0, 0.05]) for a in (0, 1)]
+            )
+            limits = SafetyLimits(speed_cap=0.25, planning_fraction=0.4)  # two drifting sims
+            plan = plan_replay(positions, state, backend.info.arms, limits)
+            with ReplayRecording(store, backend, TRIAL) as recording:
+                recording.start(plan.path)
+                replay = Replay(backend, plan, on_states=recording.write_states)
+                killer = threading.Timer(1.5, servers[1].kill)
+                killer.start()
+                result = replay.run()
+                killer.join()
+                recording.finish(result.reason, result.message)
+            assert result.reason is EndReason.ERROR
+            assert "lost the connection to arm 'right'" in result.message
+            with pytest.raises(BackendError):
+                backend.drain(timeout=0.0)
+    finally:
+        for server in servers:
+            server.kill()
+    session = read_session(recording.path)
+    assert session.summary.trial.kind == "replay"
+    assert session.summary.ended is SessionEnd.BACKEND_ERROR
+    assert "lost the connection" in session.summary.stats.message
+    assert session.event_times(EventKind.BACKEND_ERROR)
+    assert len(session.arms[0]) == result.times.size > 100  # every executed state, on disk
+    np.testing.assert_allclose(session.arms[0].ee_position, result.positions[0], atol=1e-9)
