@@ -196,6 +196,33 @@ def _bindable(host: str, port: int) -> bool:
     return True
 
 
+def move_arm(backend, arm: int, target: np.ndarray, timeout: float = 10.0) -> None:
+    """What an operator's hand does in the tests: bring ``arm``'s end effector to ``target``.
+
+    A straight, planned motion through ``backend.follow`` (under the default speed cap), waited
+    for with ``motion_finished()`` — no state is drained, so a recorder may be running.
+    """
+    from dresscapture.replay import SafetyLimits, plan_replay
+    from dresscapture.robots.base import Mode
+
+    backend.set_mode(Mode.HOLD)
+    time.sleep(0.3)  # the hold settles
+    state = backend.read_state()
+    start = state.arms[arm].ee_position
+    steps = np.linspace(0.0, 1.0, 60)[:, None]
+    plan = plan_replay(
+        (start + steps * (np.asarray(target) - start))[None], state, backend.info.arms,
+        SafetyLimits(), arms=(arm,),
+    )  # fmt: skip
+    backend.follow(plan.path)
+    deadline = time.monotonic() + plan.path.duration + timeout
+    while not backend.motion_finished():
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"arm {arm} did not reach {target}")
+        time.sleep(0.02)
+    time.sleep(0.3)  # settle, as before the operator presses Enter
+
+
 def base_pose(index: int) -> np.ndarray:
     """``T_world_base`` of simulated arm ``index``: :data:`WORLD_BASES` (x, y, z, yaw)."""
     x, y, z, yaw = WORLD_BASES[index]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -14,10 +13,10 @@ from dresscapture.cli.replay import KEYPOINTS
 from dresscapture.cli.robot import _calibrate, _keypoints
 from dresscapture.errors import GeometryError
 from dresscapture.policy import BimanualPolicy
-from dresscapture.replay import EndReason, Replay, SafetyLimits, plan_replay
 from dresscapture.robots.base import Mode
+from dresscapture.session.reader import read_session
 from dresscapture.synthetic import seated_arm, synthetic_demonstrations
-from tests.franka_servers import SimProcess, base_pose
+from tests.franka_servers import SimProcess, base_pose, move_arm
 
 pytestmark = [pytest.mark.franky_sim, pytest.mark.timeout(180)]
 
@@ -35,35 +34,13 @@ def sim_pair():
         server.kill()
 
 
-def wait_until_at_rest(backend, timeout: float = 5.0) -> None:
-    """Until both end effectors moved less than 0.1 mm over 50 ms."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        before = backend.read_state()
-        time.sleep(0.05)
-        after = backend.read_state()
-        moved = [
-            np.linalg.norm(after.arms[a].ee_position - before.arms[a].ee_position) for a in (0, 1)
-        ]
-        if max(moved) < 1e-4:
-            return
-    raise AssertionError("the simulated arms did not come to rest")
-
-
 def move_to_mark(backend, point: int, arm: int) -> None:
-    """What the operator's hand does: bring arm ``arm``'s tool tip onto mark ``point``.
+    """Bring arm ``arm``'s tool tip onto mark ``point``.
 
     The backend is not calibrated yet, so its world frame is each arm's base frame.
     """
     inv = np.linalg.inv(base_pose(arm))
-    target = inv[:3, :3] @ MARKS[point] + inv[:3, 3]
-    backend.set_mode(Mode.HOLD)
-    wait_until_at_rest(backend)
-    plan = plan_replay(
-        np.stack([[target, target]]), backend.read_state(), backend.info.arms,
-        SafetyLimits(), arms=(arm,),
-    )  # fmt: skip
-    assert Replay(backend, plan).run().reason is EndReason.COMPLETED
+    move_arm(backend, arm, inv[:3, :3] @ MARKS[point] + inv[:3, 3])
     backend.set_mode(Mode.GUIDING)
 
 
@@ -107,12 +84,7 @@ def test_robot_file_check_calibrate_recover_and_replay(sim_pair, tmp_path, capsy
     }
 
     def touch_keypoint(backend, keypoint: str) -> None:
-        backend.set_mode(Mode.HOLD)
-        wait_until_at_rest(backend)
-        t = targets[keypoint]
-        plan = plan_replay(np.stack([[t, t]]), backend.read_state(), backend.info.arms,
-                           SafetyLimits(), arms=(0,))  # fmt: skip
-        assert Replay(backend, plan).run().reason is EndReason.COMPLETED
+        move_arm(backend, 0, targets[keypoint])
         backend.set_mode(Mode.GUIDING)
 
     out = tmp_path / "touched.json"
@@ -145,9 +117,16 @@ def test_robot_file_check_calibrate_recover_and_replay(sim_pair, tmp_path, capsy
     assert main(["replay", *common, "--preview"]) == 0
     out = capsys.readouterr().out
     assert "planned duration" in out and "nothing moved" in out
-    assert main(["replay", *common, "--run", "--yes", "--speed", "0.25"]) == 0
+    store = tmp_path / "sessions"
+    assert (
+        main(["replay", *common, "--run", "--yes", "--speed", "0.15", "--store", str(store)]) == 0
+    )
     out = capsys.readouterr().out
     assert "replay completed" in out and "peak measured speed" in out
+    (recorded,) = store.glob("*.mcap")
+    session = read_session(recorded)
+    assert session.summary.trial.kind == "replay" and session.summary.ended.value == "completed"
+    assert len(session.arms[0]) > 1000
     peaks = [float(line.split("speed ")[1].split(" m/s")[0]) for line in out.splitlines()
              if "peak measured speed" in line]  # fmt: skip
-    assert len(peaks) == 2 and max(peaks) < 0.25
+    assert len(peaks) == 2 and max(peaks) < 0.15

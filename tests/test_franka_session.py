@@ -24,7 +24,7 @@ from dresscapture.session.reader import read_session
 from dresscapture.session.records import EndReason as SessionEnd
 from dresscapture.session.records import EventKind, Garment, TrialInfo
 from dresscapture.session.store import SessionStore
-from tests.franka_servers import SimProcess, base_pose
+from tests.franka_servers import SimProcess, base_pose, move_arm
 
 pytestmark = [pytest.mark.franky_sim, pytest.mark.timeout(180)]
 
@@ -65,23 +65,9 @@ def sim_pair():
 
 
 def bring_tool_to(backend, arm: int, point: np.ndarray) -> None:
-    """Move ``arm`` (backend.follow only: the recorder is the one draining) so that the tool tip
-    is at ``point``; the hand keeps its orientation."""
-    state = backend.read_state()
-    rotation = state.arms[arm].ee_pose[:3, :3]
-    target = point - rotation @ TOOL
-    start = state.arms[arm].ee_position
-    steps = np.linspace(0.0, 1.0, 60)[:, None]
-    plan = plan_replay(
-        (start + steps * (target - start))[None], state, backend.info.arms, SafetyLimits(),
-        arms=(arm,),
-    )  # fmt: skip
-    backend.follow(plan.path)
-    deadline = time.monotonic() + plan.path.duration + 5.0
-    while not backend.motion_finished():
-        assert time.monotonic() < deadline, "the arm did not arrive"
-        time.sleep(0.02)
-    time.sleep(0.3)  # settle before the operator "presses Enter"
+    """Put ``arm``'s tool tip at ``point`` (the hand keeps its orientation)."""
+    rotation = backend.read_state().arms[arm].ee_pose[:3, :3]
+    move_arm(backend, arm, point - rotation @ TOOL)
 
 
 def test_ten_seconds_of_guiding_and_touched_keypoints_recorded_into_a_session(sim_pair, tmp_path):

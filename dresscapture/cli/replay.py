@@ -10,12 +10,13 @@ Example::
     $ dresscapture replay --policy models/tight.policy --keypoints keypoints.json \\
           --robots robots.json --preview
     $ dresscapture replay --policy models/tight.policy --keypoints keypoints.json \\
-          --robots robots.json --run --speed 0.08
+          --robots robots.json --run --speed 0.08 --store sessions
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import threading
 from pathlib import Path
@@ -34,6 +35,9 @@ from dresscapture.replay import (
     Workspace,
     plan_replay,
 )
+from dresscapture.replay.recording import ReplayRecording
+from dresscapture.session.records import Garment, TrialInfo
+from dresscapture.session.store import SessionStore
 
 KEYPOINTS = ("wrist", "elbow", "shoulder")
 
@@ -102,29 +106,50 @@ def _replay(args: argparse.Namespace) -> int:
         if not args.yes and input("type 'yes' to move the arms: ").strip() != "yes":
             print("not confirmed: nothing moved")
             return 1
-        replay = Replay(backend, plan)
-        results: list[ReplayResult] = []
-        errors: list[BaseException] = []
-
-        def run() -> None:
-            try:
-                results.append(replay.run())
-            except BaseException as error:  # shown below, in the main thread
-                errors.append(error)
-
-        worker = threading.Thread(target=run, name="replay")
-        worker.start()
-        try:
-            while worker.is_alive():
-                worker.join(timeout=0.1)
-        except KeyboardInterrupt:
-            replay.stop()
-            worker.join()
-        if errors:
-            raise errors[0]
-    for line in describe(results[0]):
+        with contextlib.ExitStack() as stack:
+            on_states = None
+            recording: ReplayRecording | None = None
+            if args.store is not None:
+                trial = TrialInfo(
+                    garment=Garment(kind=args.garment, armscye_circumference=args.armscye),
+                    operator=args.operator,
+                )
+                recording = stack.enter_context(
+                    ReplayRecording(SessionStore(args.store), backend, trial)
+                )
+                recording.start(plan.path)
+                on_states = recording.write_states
+            result = _run(Replay(backend, plan, on_states=on_states))
+            if recording is not None:
+                recording.finish(result.reason, result.message)
+                print(f"recorded {recording.path}")
+    for line in describe(result):
         print(line)
-    return 0 if results[0].ok else 3
+    return 0 if result.ok else 3
+
+
+def _run(replay: Replay) -> ReplayResult:
+    """Run ``replay`` in a thread; Ctrl+C stops both arms."""
+    results: list[ReplayResult] = []
+    errors: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            results.append(replay.run())
+        except BaseException as error:  # shown in the main thread
+            errors.append(error)
+
+    worker = threading.Thread(target=run, name="replay")
+    worker.start()
+    try:
+        while worker.is_alive():
+            worker.join(timeout=0.1)
+    except KeyboardInterrupt:
+        replay.stop()
+        worker.join()
+    if errors:
+        raise errors[0]
+    return results[0]
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -152,4 +177,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--padding", type=float, default=0.35, help="workspace box around the keypoints, m"
     )
     parser.add_argument("--yes", action="store_true", help="do not ask before moving")
+    parser.add_argument("--store", type=Path, help="record the run as a session in this store")
+    parser.add_argument("--garment", choices=("tight", "loose"), default="tight")
+    parser.add_argument("--armscye", type=float, default=0.30, help="armscye circumference, m")
+    parser.add_argument("--operator", default="", help="who ran it (session metadata)")
     parser.set_defaults(func=_replay)
