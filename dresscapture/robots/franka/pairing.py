@@ -8,7 +8,8 @@ with a slow low-pass filter and applied as a whole number of cycles that changes
 estimate has moved by more than one cycle, so reader jitter never shows in the pairs while a slow
 drift between the clocks (simulated arms on a loaded machine) is followed. A reference state
 waits until the other arm's matching state has arrived, at most ``max_wait`` cycles; after that
-it is paired with the newest state there is.
+the other arm's last paired state is repeated (an exact repeat, recognisable as a cycle that arm
+did not deliver in time).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ class _Other:
         self.estimate: float | None = None
         self.offset = 0
         self.observations = 0
+        self.emitted: ArmState | None = None
 
     def observe(self, ref_ms: int) -> None:
         if not self.ms:
@@ -49,8 +51,17 @@ class _Other:
             self.offset = round(self.estimate)
 
     def pick(self, target: int) -> ArmState:
+        """The state at ``target`` or, across a gap, the last one before it.
+
+        When the matching state has not arrived (the reader is late), the state emitted last
+        is repeated: never a newer-but-still-late one, which would show this arm's motion
+        under the wrong cycle.
+        """
+        if self.ms[-1] < target and self.emitted is not None:
+            return self.emitted
         k = bisect.bisect_right(list(self.ms), target)
-        return self.states[max(k - 1, 0)]
+        self.emitted = self.states[max(k - 1, 0)]
+        return self.emitted
 
 
 class StatePairing:
