@@ -209,16 +209,21 @@ def test_killed_server_mid_replay_stops_the_other_arm_with_a_clear_error(sim_pai
             # cap sits well above the planned 0.1 m/s.
             limits = SafetyLimits(speed_cap=0.25, planning_fraction=0.4)
             plan = plan_replay(positions, state, robot.info.arms, limits, covariances=covariances)
-            replay = Replay(robot, plan)
-            timer = threading.Timer(1.5, servers[1].kill)
-            timer.start()
-            started = time.monotonic()
-            result = replay.run()
-            timer.join()
+            killed: list[float] = []
+            seen: list[int] = []
+
+            def kill_mid_replay(states) -> None:  # once 0.8 s of the path ran
+                seen.extend(s.seq for s in states)
+                if not killed and len(seen) > 800:
+                    servers[1].kill()
+                    killed.append(time.monotonic())
+
+            result = Replay(robot, plan, on_states=kill_mid_replay).run()
+            assert killed, "the replay ended before the server was killed"
             assert result.reason is EndReason.ERROR
             assert "lost the connection to arm 'right'" in result.message
             assert "robot recover" in result.message
-            assert time.monotonic() - started < 4.0
+            assert time.monotonic() - killed[0] < 2.0  # detected and stopped promptly
             with pytest.raises(BackendError, match="lost the connection"):
                 robot.drain(timeout=0.0)
             # The surviving arm was halted: once settled on its stop pose it no longer moves.

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import threading
 import time
 
 import numpy as np
@@ -127,11 +126,15 @@ def test_replay_recorded_and_a_server_killed_mid_replay_leaves_a_valid_session(t
             plan = plan_replay(positions, state, backend.info.arms, limits)
             with ReplayRecording(store, backend, TRIAL) as recording:
                 recording.start(plan.path)
-                replay = Replay(backend, plan, on_states=recording.write_states)
-                killer = threading.Timer(1.5, servers[1].kill)
-                killer.start()
-                result = replay.run()
-                killer.join()
+                written: list[int] = []
+
+                def record_then_kill(states) -> None:  # the server dies 0.8 s into the path
+                    recording.write_states(states)
+                    written.append(len(states))
+                    if sum(written) > 800 and servers[1].alive:
+                        servers[1].kill()
+
+                result = Replay(backend, plan, on_states=record_then_kill).run()
                 recording.finish(result.reason, result.message)
             assert result.reason is EndReason.ERROR
             assert "lost the connection to arm 'right'" in result.message
@@ -145,5 +148,5 @@ def test_replay_recorded_and_a_server_killed_mid_replay_leaves_a_valid_session(t
     assert session.summary.ended is SessionEnd.BACKEND_ERROR
     assert "lost the connection" in session.summary.stats.message
     assert session.event_times(EventKind.BACKEND_ERROR)
-    assert len(session.arms[0]) == result.times.size > 100  # every executed state, on disk
+    assert len(session.arms[0]) == result.times.size > 800  # every executed state, on disk
     np.testing.assert_allclose(session.arms[0].ee_position, result.positions[0], atol=1e-9)
