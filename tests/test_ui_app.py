@@ -126,6 +126,12 @@ def test_the_whole_loop_on_the_twin(qtbot, twin_store):
     assert trial.effectiveness is not None and np.isfinite(trial.effectiveness)
     assert replay.effectiveness.text() == as_percent(trial.effectiveness)
     assert trial.replay.peak_speed.max() <= preview.speed_cap
+    # ... and written into the trial's session, which the browser lists as a replay.
+    entry = twin_store.entry(trial.session_id)
+    assert entry.trial_kind == "replay" and entry.effectiveness == pytest.approx(
+        trial.effectiveness
+    )
+    assert read_session(twin_store.path_of(trial.session_id)).summary.stats.samples > 0
     window.close()
     assert window.backend is None
 

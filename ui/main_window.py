@@ -91,6 +91,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.record.keypoints_ready.connect(lambda _: self.replay.refresh())
         self.training.policy_changed.connect(self._on_policy)
         self.replay.posture_requested.connect(self.set_twin_posture)
+        self.record.garment_changed.connect(self.set_twin_garment)
+        self.record.show_garment(config.backend.garment)
         self.replay.finished.connect(lambda _: self.sessions.refresh())
         for number in range(1, 5):
             shortcut = QtGui.QShortcut(QtGui.QKeySequence(f"Ctrl+{number}"), self)
@@ -152,7 +154,14 @@ class MainWindow(QtWidgets.QMainWindow):
         policy = None if self.policy is None else self.policy.policy
         demos = [] if self.policy is None else list(self.policy.demonstrations)
         self.replay.set_runner(
-            ReplayRunner(self.backend, policy, demos, self._current_keypoints, self.store)
+            ReplayRunner(
+                self.backend,
+                policy,
+                demos,
+                self._current_keypoints,
+                self.store,
+                lambda: self.record.trial(kind="replay"),
+            )
         )
 
     def set_twin_posture(self, psi_deg: float) -> None:
@@ -163,6 +172,19 @@ class MainWindow(QtWidgets.QMainWindow):
         self._close_backend()
         self.record.forget_keypoints()
         self.config = replace(self.config, backend=replace(self.config.backend, psi_deg=psi_deg))
+        self._connect(self.config.backend)
+
+    def set_twin_garment(self, garment: str) -> None:
+        """Dress the twin's subject in the ``garment`` chosen on the record page (reconnects the
+        twin; on the real arms the choice only labels the trials)."""
+        if self.config.backend.kind != "sim" or garment == self.config.backend.garment:
+            return
+        if self.record.link.recording or self.replay.running:
+            self.record.show_garment(self.config.backend.garment)
+            self.errors.show_error("Stop the recording or replay before changing the garment.")
+            return
+        self._close_backend()
+        self.config = replace(self.config, backend=replace(self.config.backend, garment=garment))
         self._connect(self.config.backend)
 
     def _connect(self, choice: BackendChoice) -> None:

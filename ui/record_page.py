@@ -36,6 +36,7 @@ class RecordPage(QtWidgets.QWidget):
     capture_status = QtCore.Signal(object)  # CaptureStatus
     recorded = QtCore.Signal(object)  # RecordingResult
     keypoints_ready = QtCore.Signal(object)  # KeypointSet
+    garment_changed = QtCore.Signal(str)  # "tight" / "loose", chosen by the operator
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
@@ -58,6 +59,9 @@ class RecordPage(QtWidgets.QWidget):
         self.panel.stop_requested.connect(self.stop)
         self.panel.discard_requested.connect(self.discard)
         self.panel.rerecord_requested.connect(self.rerecord)
+        self.panel.garment.currentIndexChanged.connect(
+            lambda _: self.garment_changed.emit(self.panel.garment_kind)
+        )
         self.link.started.connect(self._on_started)
         self.link.status.connect(self._on_status)
         self.link.keypoints_changed.connect(self._on_keypoints)
@@ -100,6 +104,13 @@ class RecordPage(QtWidgets.QWidget):
         self.scene.set_renderer(None if backend is None else backends.renderer_for(backend))
         self._update_controls()
 
+    def show_garment(self, kind: str) -> None:
+        """Select ``kind`` in the garment choice without asking for a change."""
+        combo = self.panel.garment
+        combo.blockSignals(True)
+        combo.setCurrentIndex(max(0, combo.findData(kind)))
+        combo.blockSignals(False)
+
     def forget_keypoints(self) -> None:
         """The posture changed (the twin was rebuilt): earlier keypoints no longer apply."""
         if not self.link.recording:
@@ -119,11 +130,13 @@ class RecordPage(QtWidgets.QWidget):
 
     # -- actions ------------------------------------------------------------------------------
 
-    def _trial(self) -> TrialInfo:
-        kind = self.panel.garment_kind
+    def trial(self, kind: str = "demonstration") -> TrialInfo:
+        """The trial's metadata from the panel (garment, operator)."""
+        garment = self.panel.garment_kind
         return TrialInfo(
-            garment=Garment(kind=kind, armscye_circumference=GARMENTS[kind]),  # type: ignore[arg-type]
+            garment=Garment(kind=garment, armscye_circumference=GARMENTS[garment]),  # type: ignore[arg-type]
             operator=self.panel.operator.text().strip(),
+            kind=kind,  # type: ignore[arg-type]
         )
 
     def _driver(self, backend: Backend, reuse: bool) -> Driver | None:
@@ -152,7 +165,7 @@ class RecordPage(QtWidgets.QWidget):
             self.link.start(
                 backend,
                 store,
-                self._trial(),
+                self.trial(),
                 driver,
                 keypoints,
                 prepare=backends.prepare_demonstration,

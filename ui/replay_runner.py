@@ -3,11 +3,15 @@
 Every step is a core call — :meth:`BimanualPolicy.generate`, :func:`dresscapture.replay.
 plan_replay`, :class:`dresscapture.replay.Replay`, and on the twin the trial helpers of
 :mod:`dresscapture.sim.trial` (grasp the garment, settle, measure the effectiveness) — in the
-order ``dresscapture.sim.trial.run_path_trial`` uses, but on the app's connected backend.
+order ``dresscapture.sim.trial.run_path_trial`` uses, but on the app's connected backend —
+and, as ``dresscapture replay --store`` does, recorded into the session store as a replay trial
+(:class:`dresscapture.replay.recording.ReplayRecording`), whose annotation then receives the
+effectiveness the twin measured.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 from collections.abc import Callable, Sequence
@@ -26,7 +30,9 @@ from dresscapture.replay import (
     Workspace,
     plan_replay,
 )
+from dresscapture.replay.recording import ReplayRecording
 from dresscapture.robots.base import Backend, Mode
+from dresscapture.session.records import TrialInfo
 from dresscapture.session.store import SessionStore
 
 FloatArray = NDArray[np.float64]
@@ -83,9 +89,11 @@ class ReplayRunner:
         demonstrations: Sequence[Demonstration],
         keypoints: Callable[[], Keypoints | None],
         store: SessionStore | None = None,
+        trial: Callable[[], TrialInfo] | None = None,
     ) -> None:
         self.backend = backend
         self.store = store
+        self._trial = trial
         self.policy = policy
         self.demonstrations = list(demonstrations)
         self._keypoints = keypoints
@@ -194,21 +202,41 @@ class ReplayRunner:
             self._replay = replay
             stopped = self._stop.is_set()  # Stop pressed while grasping or planning
         report(0.4, f"replaying ({plan.path.duration:.1f} s planned)")
+        session_id = None
         try:
             if stopped:
                 raise SafetyError("stopped by the operator before the replay started")
-            result = replay.run(timeout=60.0 + 30.0 * plan.path.duration)
+            with contextlib.ExitStack() as stack:
+                if self.store is not None and self._trial is not None:
+                    recording = stack.enter_context(
+                        ReplayRecording(self.store, backend, self._trial())
+                    )
+                    recording.start(plan.path)
+                    replay.on_states = recording.write_states
+                    session_id = recording.session_id
+                result = replay.run(timeout=60.0 + 30.0 * plan.path.duration)
+                if session_id is not None:
+                    recording.finish(result.reason, result.message)
         finally:
             with self._lock:
                 self._replay = None
         effectiveness, fell_off = self._measure(preview.keypoints, report)
+        if session_id is not None and self.store is not None and effectiveness is not None:
+            self.store.annotate(
+                session_id,
+                effectiveness=effectiveness,
+                effectiveness_source="measured",
+                outcome="fell_off" if fell_off else None,
+                notes=f"replay, {'single arm' if len(preview.arms) == 1 else 'both arms'}, "
+                f"ψ = {np.rad2deg(preview.path.psi):.1f}°",
+            )
         frame = preview.path.frame
         measured = (
             np.stack([frame.to_spherical(p) for p in result.positions])
             if result.positions.shape[1]
             else None
         )
-        return ReplayTrial(result, effectiveness, fell_off, measured)
+        return ReplayTrial(result, effectiveness, fell_off, measured, session_id)
 
     def _measure(
         self, keypoints: Keypoints, report: Callable[[float, str], None]
