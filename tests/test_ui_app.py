@@ -3,6 +3,8 @@ replay — asserting on what the widgets show. And closing mid-recording loses n
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -39,6 +41,14 @@ def twin_store(tmp_path_factory):
             with recorder:
                 assert recorder.wait(timeout=300)
     return store
+
+
+@pytest.fixture(autouse=True)
+def _restore_switch_interval():
+    """The app shortens the interpreter's thread switch interval; later tests get theirs back."""
+    before = sys.getswitchinterval()
+    yield
+    sys.setswitchinterval(before)
 
 
 def _wait(qtbot, condition, timeout_s):
