@@ -132,7 +132,9 @@ def test_gripper_grasps_only_at_the_grasp_point_and_releases():
         robot.set_mode(Mode.GUIDING)
         point = robot.grasp_points()[0]
         robot.guide({0: point})
-        _advance(robot, 1.5)
+        # The force bound caps the approach at about F_max / D = 0.1 m/s.
+        states = _advance(robot, 3.0)
+        assert np.linalg.norm(states[-1].arms[0].ee_position - point) < 0.01
         assert robot.gripper(0, Gripper.GRASP) is True
         garment = robot.garment_state()
         assert garment.held == (True, False) and garment.armscye.shape == (24, 3)
