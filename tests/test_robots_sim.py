@@ -161,3 +161,18 @@ def test_a_diverged_simulation_is_reported_by_drain():
         with pytest.raises(BackendError, match=r"diverged|stopped"):
             for _ in range(50):
                 robot.drain(timeout=0.2)
+
+
+def test_free_running_is_the_same_every_run():
+    def run() -> np.ndarray:
+        with SimBackend(_free(seed=3)) as robot:
+            robot.set_mode(Mode.GUIDING)
+            start = robot.read_state().arms[1].ee_position
+            states = robot.drain(timeout=1.0)
+            while states[-1].time < 0.6:  # a driver reacting to each batch of states
+                robot.guide({1: start + np.array([0.0, 0.0, 0.2 * states[-1].time])})
+                states = robot.drain(timeout=0.01)
+            assert robot.gripper(1, Gripper.GRASP) is False
+            return np.concatenate([robot.read_state().arms[1].q, robot.snapshot().qpos])
+
+    np.testing.assert_array_equal(run(), run())

@@ -88,10 +88,11 @@ def test_one_gripper_jams_the_tight_garment_without_tearing_it_through_the_arm(
     assert tight_single.always_on_arm and not tight_single.fell_off
 
 
-def test_the_loose_garment_slides_further_on_one_gripper_than_the_tight(tight_single):
+def test_the_loose_garment_slides_further_on_one_gripper_than_the_tight(tight_single, tight_dual):
     loose_single = _pull("loose", 131.87, (0,))
     assert loose_single.effectiveness > tight_single.effectiveness + 0.15
-    assert loose_single.effectiveness < 0.9
+    # ... yet its far side lags: it ends short of where two grippers bring a garment.
+    assert loose_single.effectiveness < tight_dual.effectiveness - 0.1
     assert loose_single.max_stretch < 0.05 and loose_single.always_on_arm
 
 

@@ -5,10 +5,12 @@ paced at real time (``SimConfig.realtime``) or free-running. Every cycle's state
 :meth:`SimBackend.drain`. Commands (mode switches, guiding targets, paths, stop) take effect at
 the next cycle: they are applied between two steps under the same lock.
 
-Free-running, the simulation never runs more than ``SimConfig.free_lead`` seconds of states
-ahead of the reader: it advances as fast as states are drained (so a recording loses nothing and
-a driver's targets never lag), and on its own while a blocking call (:meth:`gripper`,
-:meth:`run_for`) waits.
+Free-running, the simulation advances only while someone waits for it: each :meth:`drain`
+that finds no state runs ``SimConfig.free_lead`` seconds of cycles (and returns them), and a
+blocking call (:meth:`gripper`, :meth:`run_for`) runs it to the cycle the call waits for. So a
+recording loses nothing, a driver's targets never lag, and a run is the same every time — the
+commands between two drains land on the same cycle whatever the machine's speed. A caller that
+only polls :meth:`motion_finished` without draining sees the simulation stand still.
 
 Example::
 
@@ -78,7 +80,7 @@ class SimConfig:
     realtime : bool
         Pace the physics at wall-clock time (the app); False runs as fast as it is read.
     free_lead : float
-        Free-running only: how far the simulation may run ahead of the reader, s.
+        Free-running only: simulated time each empty :meth:`SimBackend.drain` advances, s.
     seed : int
         Seeds the garment's placement on the hand (a few degrees and millimetres).
     gains : ImpedanceGains
@@ -145,7 +147,13 @@ class SimBackend(Backend):
         self._error: BaseException | None = None
         self._error_reported = False
         self._mode = Mode.IDLE
-        self._unblocked = 0  # blocking calls waiting for the physics to advance
+        # Free-running: the physics may step up to this cycle count (granted by drain()), or
+        # while a blocking call waits for ``_waiter()`` to return something.
+        self._granted = 0
+        self._lead = max(1, round(self.config.free_lead / TIMESTEP))
+        self._waiter: Callable[[], object | None] | None = None
+        self._waiter_result: object | None = None
+        self._wait_lock = threading.Lock()
         self._info = self._make_info()
 
     def _make_info(self) -> BackendInfo:
@@ -215,22 +223,29 @@ class SimBackend(Backend):
             self._thread = None
 
     # -- physics thread ----------------------------------------------------------------------
+    def _may_step(self) -> bool:
+        """Whether the physics may take its next step (called with the lock held)."""
+        if self.config.realtime or self._waiter is not None:
+            return True
+        assert self._twin is not None
+        return self._twin.seq < self._granted
+
+    def _batch_running(self) -> bool:
+        """Free-running: a drain's cycles are still being computed (lock held)."""
+        if self.config.realtime or self._twin is None:
+            return False
+        return self._twin.seq < self._granted
+
     def _physics(self) -> None:
         twin = self._twin
         assert twin is not None
         realtime = self.config.realtime
-        lead = max(1, round(self.config.free_lead / TIMESTEP))
         start_wall = time.perf_counter()
         start_sim = twin.time
         try:
             while True:
                 with self._lock:
-                    while (
-                        not realtime
-                        and self._running
-                        and self._unblocked == 0
-                        and len(self._buffer) >= lead
-                    ):
+                    while self._running and not self._may_step():
                         self._new_state.wait(0.05)
                     if not self._running:
                         return
@@ -248,6 +263,8 @@ class SimBackend(Backend):
                         self._mode = Mode.HOLD
                     self._buffer.append(state)
                     self._latest = state
+                    if self._waiter is not None and (result := self._waiter()) is not None:
+                        self._waiter, self._waiter_result = None, result
                     self._new_state.notify_all()
                 if realtime:
                     ahead = (twin.time - start_sim) - (time.perf_counter() - start_wall)
@@ -280,11 +297,18 @@ class SimBackend(Backend):
         self.require_connected()
         deadline = time.monotonic() + timeout
         with self._lock:
-            while not self._buffer and self._running:
+            if not self._buffer and timeout > 0 and self._twin is not None:
+                # Free-running, the physics advances only here (and in blocking calls): the
+                # reader's guiding targets and commands land on the same cycles every run.
+                self._granted = self._twin.seq + self._lead
+                self._new_state.notify_all()
+            while self._running and (not self._buffer or self._batch_running()):
                 remaining = deadline - time.monotonic()
-                if remaining <= 0:
+                if remaining <= 0 and not (self._buffer and self._batch_running()):
                     break
-                self._new_state.wait(remaining)
+                # A started batch is always completed (a few ms past the timeout on a slow
+                # machine) so that what the reader sees does not depend on the machine.
+                self._new_state.wait(max(remaining, 0.01))
             states = list(self._buffer)
             self._buffer.clear()
             self._new_state.notify_all()
@@ -371,21 +395,28 @@ class SimBackend(Backend):
         return bool(self._wait(lambda: twin.gripper_done(arm), timeout=5.0))
 
     def _wait(self, done: Callable[[], T | None], timeout: float) -> T:
-        """Let the physics run (even unread) until ``done()`` is not None; its value."""
+        """Let the physics run (even unread) until ``done()`` is not None; return that value.
+
+        The physics thread evaluates ``done`` after every step and stops at the first cycle it
+        holds, so a blocking call ends on the same cycle every run. ``timeout`` is wall time.
+        """
         deadline = time.monotonic() + timeout
-        with self._lock:
-            self._unblocked += 1
+        with self._wait_lock, self._lock:
+            first = done()
+            if first is not None:
+                return first
+            self._waiter, self._waiter_result = done, None
             self._new_state.notify_all()
             try:
-                while (result := done()) is None:
+                while self._waiter is not None:
                     if not self._running:
                         raise BackendError("the twin stopped while waiting; reconnect it")
                     if time.monotonic() > deadline:
                         raise BackendError(f"the twin did not finish within {timeout:.0f} s")
                     self._new_state.wait(0.05)
-                return result
+                return self._waiter_result
             finally:
-                self._unblocked -= 1
+                self._waiter = None
 
     def run_for(self, seconds: float) -> None:
         """Block until ``seconds`` of simulated time have passed (states are still buffered)."""
