@@ -154,7 +154,8 @@ def test_realtime_pacing_does_not_run_ahead_of_the_clock():
         assert elapsed_sim > 0.05  # and it did run
 
 
-def test_a_diverged_simulation_is_reported_by_drain():
+def test_a_diverged_simulation_is_reported_by_drain(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning log into the working directory
     with SimBackend(_free()) as robot:
         robot.drain()
         robot._twin.data.qvel[:] = np.inf  # a numerical blow-up
