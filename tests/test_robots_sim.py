@@ -177,3 +177,16 @@ def test_free_running_is_the_same_every_run():
             return np.concatenate([robot.read_state().arms[1].q, robot.snapshot().qpos])
 
     np.testing.assert_array_equal(run(), run())
+
+
+def test_starting_grasped_holds_the_armscye_and_the_expert_can_pull_at_once():
+    with SimBackend(_free(start_grasped=True)) as robot:
+        assert robot.garment_state().held == (True, True)
+        assert robot.gripper(0, Gripper.GRASP) is True  # already holding
+        points = robot.grasp_points()
+        state = robot.read_state()
+        for arm in range(2):
+            assert np.linalg.norm(state.arms[arm].ee_position - points[arm]) < 0.005
+        robot.run_for(0.5)
+        assert robot.garment_state().held == (True, True)
+        assert not robot.garment_state().fell_off

@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dresscapture import __version__
 from dresscapture.errors import BackendError
+from dresscapture.kinematics import ArmKinematics
 from dresscapture.robots.base import (
     N_ARMS,
     ArmInfo,
@@ -51,7 +52,7 @@ from dresscapture.sim.control import ImpedanceGains
 from dresscapture.sim.garment import GarmentSpec
 from dresscapture.sim.scene import TIMESTEP, Scene, SceneConfig, build_scene
 from dresscapture.sim.subject import SceneConfigError, SubjectArm
-from dresscapture.sim.twin import Twin, TwinSnapshot
+from dresscapture.sim.twin import FINGER_ON_CLOTH, Twin, TwinSnapshot
 
 FloatArray = NDArray[np.float64]
 T = TypeVar("T")
@@ -83,6 +84,9 @@ class SimConfig:
         Free-running only: simulated time each empty :meth:`SimBackend.drain` advances, s.
     seed : int
         Seeds the garment's placement on the hand (a few degrees and millimetres).
+    start_grasped : bool
+        Start with both grippers already holding the armscye at the wrist (the paper's
+        assumption), instead of at the ready postures with the helper holding the garment.
     gains : ImpedanceGains
         The arms' Cartesian impedance.
     solver_iterations : int
@@ -94,6 +98,7 @@ class SimConfig:
     realtime: bool = True
     free_lead: float = 0.02
     seed: int = 0
+    start_grasped: bool = False
     gains: ImpedanceGains = field(default_factory=ImpedanceGains)
     solver_iterations: int = 500
 
@@ -113,12 +118,19 @@ class SimConfig:
         *,
         realtime: bool = True,
         seed: int = 0,
+        start_grasped: bool = False,
         **subject: float,
     ) -> SimConfig:
         """Config for an elbow angle in degrees and a garment name (``"tight"``/``"loose"``);
         extra keyword arguments set :class:`SubjectArm` fields."""
         arm = SubjectArm(psi=float(np.deg2rad(psi_deg)), **subject)  # type: ignore[arg-type]
-        return cls(subject=arm, garment=GarmentSpec.named(garment), realtime=realtime, seed=seed)
+        return cls(
+            subject=arm,
+            garment=GarmentSpec.named(garment),
+            realtime=realtime,
+            seed=seed,
+            start_grasped=start_grasped,
+        )
 
     def scene_config(self) -> SceneConfig:
         """The scene this config describes."""
@@ -177,6 +189,7 @@ class SimBackend(Backend):
                 "arm_circumference_m": f"{subject.arm_circumference:.3f}",
                 "realtime": str(self.config.realtime),
                 "seed": str(self.config.seed),
+                "start_grasped": str(self.config.start_grasped),
             },
         )
 
@@ -203,6 +216,8 @@ class SimBackend(Backend):
             return
         twin = Twin(self._scene, self.config.gains)
         _place_garment_jitter(twin, self.config.seed)
+        if self.config.start_grasped:
+            _start_at_grasp_points(twin)
         for arm in range(N_ARMS):
             twin.hold_joints(arm)
         self._twin = twin
@@ -446,6 +461,24 @@ class SimBackend(Backend):
         twin = self._twin_or_raise()
         with self._lock:
             return twin.snapshot()
+
+
+def _start_at_grasp_points(twin: Twin) -> None:
+    """Put both arms (IK on the FR3 model) at their grasp points and close the grippers."""
+    import mujoco
+
+    kin = ArmKinematics.fr3()
+    points = twin.cloth_points()[list(twin.scene.grasp_points)]
+    for arm, handles in enumerate(twin.scene.arms):
+        target = twin.ee_pose(arm)
+        target[:3, 3] = points[arm]
+        q = kin.ik(np.linalg.inv(handles.base_pose) @ target, twin.data.qpos[handles.qpos])
+        twin.data.qpos[handles.qpos] = q
+    mujoco.mj_forward(twin.model, twin.data)
+    for arm in range(N_ARMS):
+        twin.gripper(arm, Gripper.GRASP)
+        twin.data.qpos[twin.scene.arms[arm].finger_qpos] = FINGER_ON_CLOTH
+    mujoco.mj_forward(twin.model, twin.data)
 
 
 def _place_garment_jitter(twin: Twin, seed: int) -> None:
