@@ -4,16 +4,17 @@ Run: ``MUJOCO_GL=osmesa .venv/bin/python benchmarks/bench_sim.py``
 
 Every number is a ratio measured in this one process, so it holds on a noisy machine:
 
-* real-time factor (simulated s per wall s) of the expert's bimanual pull on the tight garment —
+* real-time factor (simulated s per wall s) of the expert's bimanual pull on each garment —
   twin core alone (controllers + physics), and through the backend (physics thread, drain, guide)
-  — against MuJoCo stepping the same model with no controller at all;
-* the garment's cost: the same scene stepped without cloth contacts against with them;
+  — against the time spent in MuJoCo's step functions within the same loop;
+* what the cloth's contacts cost: the same loop with contacts disabled;
 * offscreen rendering at 640×480: frames/s of render alone and of step + render.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import mujoco
 
@@ -40,34 +41,45 @@ def _grasped_twin(config: SimConfig) -> Twin:
     return twin
 
 
-def twin_core_rtf(config: SimConfig) -> tuple[float, float, float]:
-    """(core RTF, bare-physics RTF, bare physics without cloth contacts) over the pull."""
-    twin = _grasped_twin(config)
-    expert = DressingExpert(config.subject.keypoints(), ExpertStyle())
-    start_qpos, start_qvel = twin.data.qpos.copy(), twin.data.qvel.copy()
-    steps = 0
-    wall = time.perf_counter()
-    state = twin.step()
-    while (targets := expert.step(state)) is not None:
-        for arm, target in targets.items():
-            twin.set_target(arm, target)
-        state = twin.step()
-        steps += 1
-    core = steps * TIMESTEP / (time.perf_counter() - wall)
-    model, data = twin.model, twin.data
+class _Timed:
+    """Wraps a MuJoCo function and adds up the wall time spent in it."""
 
-    def bare(disable_contacts: bool) -> float:
-        data.qpos[:], data.qvel[:] = start_qpos, start_qvel
-        flags = model.opt.disableflags
-        if disable_contacts:
-            model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    def __init__(self, fn: Callable[..., None]) -> None:
+        self.fn, self.total = fn, 0.0
+
+    def __call__(self, *args: object) -> None:
         t0 = time.perf_counter()
-        for _ in range(steps):
-            mujoco.mj_step(model, data)
-        model.opt.disableflags = flags
-        return steps * TIMESTEP / (time.perf_counter() - t0)
+        self.fn(*args)
+        self.total += time.perf_counter() - t0
 
-    return core, bare(False), bare(True)
+
+def twin_core_rtf(config: SimConfig, *, contacts: bool = True) -> tuple[float, float]:
+    """(RTF of the twin core over the expert's pull, RTF of its MuJoCo calls alone).
+
+    The second number times ``mj_step1``/``mj_step2`` inside the same closed loop: the physics
+    without the Python controllers. ``contacts=False`` disables every contact (the cloth then
+    passes through the arm): what the garment's contacts cost.
+    """
+    twin = _grasped_twin(config)
+    if not contacts:
+        twin.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    expert = DressingExpert(config.subject.keypoints(), ExpertStyle())
+    step1, step2 = _Timed(mujoco.mj_step1), _Timed(mujoco.mj_step2)
+    mujoco.mj_step1, mujoco.mj_step2 = step1, step2  # type: ignore[assignment]
+    try:
+        steps = 0
+        wall = time.perf_counter()
+        state = twin.step()
+        while (targets := expert.step(state)) is not None:
+            for arm, target in targets.items():
+                twin.set_target(arm, target)
+            state = twin.step()
+            steps += 1
+        elapsed = time.perf_counter() - wall
+    finally:
+        mujoco.mj_step1, mujoco.mj_step2 = step1.fn, step2.fn  # type: ignore[assignment]
+    simulated = steps * TIMESTEP
+    return simulated / elapsed, simulated / (step1.total + step2.total)
 
 
 def backend_rtf(config: SimConfig) -> float:
@@ -81,36 +93,39 @@ def backend_rtf(config: SimConfig) -> float:
 
 
 def render_rates(config: SimConfig, frames: int = 30) -> tuple[float, float]:
-    """(render-only fps, step-to-next-frame + render fps at 30 simulated frames per second)."""
+    """(render-only fps, fps of 1/30 s of physics + one render per frame)."""
     twin = _grasped_twin(config)
+    per_frame = round(1 / 30 / TIMESTEP)
     with Renderer(twin.model, width=640, height=480) as renderer:
         renderer.render(twin.snapshot())  # warm up the GL context
-        t0 = time.perf_counter()
-        for _ in range(frames):
-            renderer.render(twin.snapshot())
-        render_only = frames / (time.perf_counter() - t0)
-        per_frame = round(1 / 30 / TIMESTEP)
-        t0 = time.perf_counter()
-        for _ in range(frames):
+        render_time = step_time = 0.0
+        for _ in range(frames):  # interleaved, so load changes hit both alike
+            t0 = time.perf_counter()
             for _ in range(per_frame):
                 twin.step()
+            t1 = time.perf_counter()
             renderer.render(twin.snapshot())
-        with_steps = frames / (time.perf_counter() - t0)
-    return render_only, with_steps
+            t2 = time.perf_counter()
+            step_time += t1 - t0
+            render_time += t2 - t1
+    return frames / render_time, frames / (render_time + step_time)
 
 
 def main() -> None:
     for garment in ("tight", "loose"):
         config = SimConfig.posture(131.87, garment, realtime=False)
-        core, bare, no_contacts = twin_core_rtf(config)
+        core, physics = twin_core_rtf(config)
         backend = backend_rtf(config)
-        print(f"{garment} garment, bimanual pull at psi 131.87 deg:")
-        print(f"  real-time factor, twin core (controllers + physics): {core:5.2f}")
-        print(f"  real-time factor, through SimBackend (thread, drain, guide): {backend:5.2f}")
-        print(f"  real-time factor, bare mj_step of the same model: {bare:5.2f}")
-        ratios = f"core / bare physics {core / bare:4.2f}, backend / core {backend / core:4.2f}"
-        print(f"  ratios: {ratios}")
-        print(f"  cloth contacts cost: bare physics {bare:5.2f} vs {no_contacts:5.2f} without them")
+        no_contacts, _ = twin_core_rtf(config, contacts=False)
+        print(f"{garment} garment, bimanual pull at psi 131.87 deg (real-time factors):")
+        print(f"  twin core (controllers + physics)          {core:5.2f}")
+        print(f"  through SimBackend (thread, drain, guide)  {backend:5.2f}")
+        print(f"  MuJoCo's share alone (mj_step1 + mj_step2) {physics:5.2f}")
+        print(f"  twin core with contacts disabled           {no_contacts:5.2f}")
+        print(
+            f"  ratios: core / MuJoCo alone {core / physics:4.2f}, backend / core "
+            f"{backend / core:4.2f}, with / without contacts {core / no_contacts:4.2f}"
+        )
     render_only, with_steps = render_rates(SimConfig.posture(131.87, "tight", realtime=False))
     print("offscreen rendering 640x480:")
     print(f"  render only: {render_only:5.1f} frames/s; with the 1/30 s of physics per frame: "
