@@ -1,10 +1,11 @@
 """The recording loop: read a backend at its control rate and write the session, live.
 
-A :class:`Recorder` runs three threads. The capture thread drains the backend (every control
-cycle since the previous drain), counts cycles the backend never delivered (``seq`` gaps),
-steps an optional :class:`~dresscapture.robots.base.Driver` with the newest state and passes its
-targets to ``backend.guide()``, and hands every state to the writer thread through a bounded
-queue (a full queue drops the state and counts it). The writer thread owns the
+A :class:`Recorder` runs three threads (and the writer's fsync thread). The capture thread
+drains the backend (every control cycle since the previous drain), counts cycles the backend
+never delivered (``seq`` gaps), steps an optional :class:`~dresscapture.robots.base.Driver` with
+the newest state and passes its targets to ``backend.guide()``, and hands every state to the
+writer thread through a bounded queue (a full queue drops the state and counts it;
+:mod:`~dresscapture.capture.handoff`). The writer thread owns the
 :class:`~dresscapture.session.writer.SessionWriter`. The live thread feeds observers
 (:mod:`dresscapture.session.live`). Nothing here knows which backend it reads.
 
@@ -20,6 +21,7 @@ Example::
 
     store = SessionStore("sessions")
     with SyntheticBackend() as robot, Recorder(robot, store, trial=trial) as recorder:
+        robot.set_mode(Mode.GUIDING)
         recorder.add_observer(print_status)
         recorder.set_driver(SyntheticDresser.for_seed(0))
         recorder.wait(timeout=30.0)

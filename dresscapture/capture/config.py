@@ -77,17 +77,19 @@ class RecordingResult:
         )
 
 
-def raise_process_priority(nice: int = -10) -> bool:
-    """Best effort: run the calling thread, and every thread it starts afterwards, at ``nice``.
+def raise_process_priority(steps: int = 10) -> bool:
+    """Best effort: make the calling thread, and every thread it starts afterwards, ``steps``
+    nice levels more urgent than now (at most -20).
 
     Call it once, before starting a :class:`Recorder`, in a process whose main job is
     recording (``dresscapture record`` does): on a busy machine the 1 kHz capture and the chunk
     closes, which bound what a crash loses, are then delayed less. All threads of the process
     should get it, not only the recorder's — a thread holding the GIL at normal priority would
-    hold up the others. Needs CAP_SYS_NICE (root) to go below 0; returns False without it.
+    hold up the others. Raising priority needs CAP_SYS_NICE (root); returns False without it.
     """
     try:
-        os.setpriority(os.PRIO_PROCESS, 0, nice)  # Linux: the calling thread; inherited
+        current = os.getpriority(os.PRIO_PROCESS, 0)
+        os.setpriority(os.PRIO_PROCESS, 0, max(-20, current - steps))  # Linux: this thread
     except (OSError, AttributeError) as error:
         _log.info("recording at normal priority (%s)", error)
         return False

@@ -94,14 +94,15 @@ class Recorder:
             raise SessionError("this recorder was started already; use a new Recorder per trial")
         self.backend.require_connected()
         self.store.create()
+        # The recording starts now: what the backend buffered before belongs to no trial.
+        self.backend.drain(timeout=0.0)
         first = self.backend.read_state()
-        origin = ClockOrigin(backend_time=first.time, unix_ns=time.time_ns())
         self._writer = SessionWriter(
             self.path,
             session_id=self.session_id,
             trial=self.trial,
             backend=self.backend.info,
-            origin=origin,
+            origin=ClockOrigin(backend_time=first.time, unix_ns=time.time_ns()),
             config=self.config.writer,
         )
         self._latest = first

@@ -18,6 +18,22 @@ from numpy.typing import NDArray
 
 from dresscapture.errors import SessionError
 
+# The keypoint types live in their own module; imported here too, as they were first published.
+from dresscapture.session.keypoints import KEYPOINT_NAMES, Keypoint, KeypointSet
+
+__all__ = [
+    "KEYPOINT_NAMES",
+    "EndReason",
+    "EventKind",
+    "Garment",
+    "GarmentKind",
+    "Keypoint",
+    "KeypointSet",
+    "RecordingStats",
+    "Subject",
+    "TrialInfo",
+]
+
 FloatArray = NDArray[np.float64]
 
 GarmentKind = Literal["tight", "loose"]

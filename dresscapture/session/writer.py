@@ -52,9 +52,11 @@ from dresscapture.session.view import FoxgloveView
 _log = logging.getLogger(__name__)
 
 _DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
-#: Bytes kept allocated past the end of a file being written for its end record, plus an
-#: estimate of its summary section per chunk (chunk index and statistics).
-_END_RESERVE = 64 * 1024
+#: Bytes kept allocated past the end of a file being written: room for the data written until
+#: the next reservation (renewed every _RESERVE_STEP bytes) and the end record, plus an
+#: estimate of the summary section per chunk (its chunk index and statistics).
+_END_RESERVE = 512 * 1024
+_RESERVE_STEP = 128 * 1024
 _SUMMARY_PER_CHUNK = 160
 
 
@@ -112,7 +114,7 @@ def _pack(message: Any) -> bytes:
 
 
 class SessionWriter:
-    """Write one session file; use as a context manager or call :meth:`close`."""
+    """Write one session file; end it with :meth:`close` and the recording's end status."""
 
     def __init__(
         self,
@@ -149,7 +151,10 @@ class SessionWriter:
             self._sink,  # type: ignore[arg-type]  # a file-like object with write/tell/flush
             chunk_size=self.config.chunk_size,
             compression=CompressionType.ZSTD,
-            index_types=IndexType.ALL,
+            # Chunk, metadata and attachment indexes; per-message indexes are optional in MCAP
+            # and left out: every chunk holds robot states anyway, and writing them cost the
+            # writer thread about a tenth of its CPU at 1 kHz.
+            index_types=IndexType.CHUNK | IndexType.METADATA | IndexType.ATTACHMENT,
         )
         self._channels: dict[str, int] = {}
         try:
@@ -160,6 +165,7 @@ class SessionWriter:
             raise
         self._state_channel = self._channels[sc.ROBOT_STATE]
         self._chunks = 0
+        self._reserved_at = 0
         self.disk_full: DiskFullError | None = None
         try:
             self._reserve_end()
@@ -302,10 +308,12 @@ class SessionWriter:
         self._chunks += 1
         if self._syncer.error is not None:  # e.g. ENOSPC reported at writeback
             self._guard(_raise, self._syncer.error)
-        self._reserve_end()
+        if self._sink.offset - self._reserved_at >= _RESERVE_STEP:
+            self._reserve_end()
 
     def _reserve_end(self) -> None:
         """Keep room for the end record and the summary (it grows with the chunk count)."""
+        self._reserved_at = self._sink.offset
         try:
             self._sink.reserve(_END_RESERVE + _SUMMARY_PER_CHUNK * self._chunks)
         except OSError as error:
