@@ -21,7 +21,7 @@ from pathlib import Path
 
 from mcap_protobuf.writer import Writer as ProtobufWriter
 
-from dresscapture.capture import Recorder, raise_process_priority
+from dresscapture.capture import Recorder, prepare_recording_process
 from dresscapture.robots.base import Gripper, Mode
 from dresscapture.robots.synthetic import SyntheticBackend
 from dresscapture.robots.synthetic_driver import SyntheticDresser
@@ -59,7 +59,7 @@ def main() -> int:
     parser.add_argument("--store", type=Path, help="where to write (default: a temporary folder)")
     args = parser.parse_args()
     store_dir = args.store or Path(tempfile.mkdtemp(prefix="dresscapture-bench-"))
-    boosted = raise_process_priority()  # as `dresscapture record` does
+    boosted = prepare_recording_process()  # as `dresscapture record` does
 
     with SyntheticBackend() as robot:
         time.sleep(1.0)

@@ -32,7 +32,7 @@ from dresscapture.capture.config import (
     CaptureConfig,
     RecordingResult,
     ScriptedDriver,
-    raise_process_priority,
+    prepare_recording_process,
 )
 from dresscapture.capture.keypoints import KeypointStep
 from dresscapture.capture.recorder import Recorder
@@ -43,5 +43,5 @@ __all__ = [
     "Recorder",
     "RecordingResult",
     "ScriptedDriver",
-    "raise_process_priority",
+    "prepare_recording_process",
 ]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 from dataclasses import dataclass, field
@@ -77,19 +78,22 @@ class RecordingResult:
         )
 
 
-def raise_process_priority(steps: int = 10) -> bool:
-    """Best effort: make the calling thread, and every thread it starts afterwards, ``steps``
-    nice levels more urgent than now (at most -20).
+def prepare_recording_process(nice_steps: int = 10) -> bool:
+    """Best effort: set up a process whose main job is recording (``dresscapture record``).
 
-    Call it once, before starting a :class:`Recorder`, in a process whose main job is
-    recording (``dresscapture record`` does): on a busy machine the 1 kHz capture and the chunk
-    closes, which bound what a crash loses, are then delayed less. All threads of the process
-    should get it, not only the recorder's — a thread holding the GIL at normal priority would
-    hold up the others. Raising priority needs CAP_SYS_NICE (root); returns False without it.
+    Call it once before starting a :class:`Recorder`. It makes the calling thread, and every
+    thread it starts afterwards, ``nice_steps`` nice levels more urgent (at most -20), so a busy
+    machine delays the 1 kHz capture and the chunk closes — which bound what a crash loses —
+    less; all threads should get it, since one holding the GIL at normal priority holds up the
+    others. And it freezes the objects that exist now out of the garbage collector
+    (``gc.freeze``), so its full collections, which stop every thread, stay short. Raising
+    priority needs CAP_SYS_NICE (root); returns whether it was raised.
     """
+    gc.collect()
+    gc.freeze()
     try:
         current = os.getpriority(os.PRIO_PROCESS, 0)
-        os.setpriority(os.PRIO_PROCESS, 0, max(-20, current - steps))  # Linux: this thread
+        os.setpriority(os.PRIO_PROCESS, 0, max(-20, current - nice_steps))  # Linux: this thread
     except (OSError, AttributeError) as error:
         _log.info("recording at normal priority (%s)", error)
         return False

@@ -19,7 +19,7 @@ import time
 
 from tqdm import tqdm
 
-from dresscapture.capture import Recorder, RecordingResult, raise_process_priority
+from dresscapture.capture import Recorder, RecordingResult, prepare_recording_process
 from dresscapture.errors import BackendError
 from dresscapture.robots.base import Backend, Driver, Gripper, Mode
 from dresscapture.session.live import CaptureState, LiveUpdate
@@ -127,7 +127,7 @@ def _record_trial(args: argparse.Namespace, store: SessionStore, seed: int) -> R
 
 
 def run(args: argparse.Namespace) -> int:
-    raise_process_priority()
+    prepare_recording_process()
     if args.trials < 1:
         raise BackendError(f"--trials must be at least 1, got {args.trials}")
     if args.duration is not None and not args.duration > 0:
