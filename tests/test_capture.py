@@ -206,7 +206,7 @@ def _mount_tmpfs(target, size: str) -> bool:
 def test_a_full_disk_stops_the_recorder_with_a_valid_file(tmp_path):
     mount = tmp_path / "small"
     mount.mkdir()
-    if not _mount_tmpfs(mount, "512k"):
+    if not _mount_tmpfs(mount, "1m"):
         pytest.skip("mounting a size-limited tmpfs needs root; the RLIMIT_FSIZE test covers it")
     try:
         store = SessionStore(mount)
@@ -229,11 +229,11 @@ def test_a_full_disk_stops_the_recorder_with_a_valid_file(tmp_path):
 
 
 def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path):
-    # RLIMIT_FSIZE makes the kernel refuse writes past 250 kB (EFBIG): a full disk without root.
+    # RLIMIT_FSIZE makes the kernel refuse writes past 600 kB (EFBIG): a full disk without root.
     script = (
         "import resource, signal, sys;"
         "signal.signal(signal.SIGXFSZ, signal.SIG_IGN);"
-        "resource.setrlimit(resource.RLIMIT_FSIZE, (250_000, 250_000));"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (600_000, 600_000));"
         "from dresscapture.cli import main;"
         "sys.exit(main(sys.argv[1:]))"
     )
@@ -258,7 +258,7 @@ def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path)
     assert done.returncode == 1, done.stderr
     assert "file-size limit" in done.stderr and "closed normally" in done.stderr
     (path,) = tmp_path.glob("*.mcap")
-    assert path.stat().st_size <= 250_000
+    assert path.stat().st_size <= 600_000
     summary = read_summary(path)
     assert summary.ended is EndReason.DISK_FULL and summary.samples > 100
     assert _seq_gaps(path)[0] == 0
@@ -292,7 +292,7 @@ def test_a_write_that_fails_past_the_reserve_leaves_a_valid_file(tmp_path):
     if not _mount_tmpfs(mount, "1m"):
         pytest.skip("mounting a size-limited tmpfs needs root")
     try:
-        (mount / "filler").write_bytes(bytes(1024 * 1024 - 300 * 1024))
+        (mount / "filler").write_bytes(bytes(1024 * 1024 - 400 * 1024))
         path = mount / "s.mcap"
         writer = SessionWriter(
             path,

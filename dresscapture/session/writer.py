@@ -55,7 +55,7 @@ _DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 #: Bytes kept allocated past the end of a file being written: room for the data written until
 #: the next reservation (renewed every _RESERVE_STEP bytes) and the end record, plus an
 #: estimate of the summary section per chunk (its chunk index and statistics).
-_END_RESERVE = 512 * 1024
+_END_RESERVE = 256 * 1024
 _RESERVE_STEP = 128 * 1024
 _SUMMARY_PER_CHUNK = 160
 
@@ -168,11 +168,15 @@ class SessionWriter:
         self._reserved_at = 0
         self.disk_full: DiskFullError | None = None
         try:
-            self._reserve_end()
-        except DiskFullError:  # no room even to start: leave no file behind
+            self._sink.reserve(_END_RESERVE)
+        except OSError as error:  # no room even to start: leave no file behind
             os.close(self._sink.fd)
             self.path.unlink(missing_ok=True)
-            raise
+            raise DiskFullError(
+                f"{self._full(error)}: there is no room to start a recording (it needs "
+                f"{_END_RESERVE // 1024} KiB free); free some space or record into another "
+                "--store"
+            ) from error
         self._syncer = Syncer(self._sink.fd, self.config.fsync_interval)
 
     # -- setup -------------------------------------------------------------------------------
