@@ -33,6 +33,7 @@ from dresscapture.capture.config import (
     RecordingResult,
     ScriptedDriver,
     prepare_recording_process,
+    raise_process_priority,
 )
 from dresscapture.capture.keypoints import KeypointStep
 from dresscapture.capture.recorder import Recorder
@@ -44,4 +45,5 @@ __all__ = [
     "RecordingResult",
     "ScriptedDriver",
     "prepare_recording_process",
+    "raise_process_priority",
 ]

@@ -78,23 +78,33 @@ class RecordingResult:
         )
 
 
+def raise_process_priority(steps: int = 10) -> bool:
+    """Best effort: make the calling thread, and every thread it starts afterwards, ``steps``
+    nice levels more urgent than now (at most -20).
+
+    For processes that drive or record the arms at 1 kHz: on a busy machine their threads are
+    then delayed less. Call it before starting threads — all of them should get it, since one
+    holding the GIL at normal priority holds up the others. Needs CAP_SYS_NICE (root); returns
+    whether the priority was raised.
+    """
+    try:
+        current = os.getpriority(os.PRIO_PROCESS, 0)
+        os.setpriority(os.PRIO_PROCESS, 0, max(-20, current - steps))  # Linux: this thread
+    except (OSError, AttributeError) as error:
+        _log.info("running at normal priority (%s)", error)
+        return False
+    return True
+
+
 def prepare_recording_process(nice_steps: int = 10) -> bool:
     """Best effort: set up a process whose main job is recording (``dresscapture record``).
 
-    Call it once before starting a :class:`Recorder`. It makes the calling thread, and every
-    thread it starts afterwards, ``nice_steps`` nice levels more urgent (at most -20), so a busy
-    machine delays the 1 kHz capture and the chunk closes — which bound what a crash loses —
-    less; all threads should get it, since one holding the GIL at normal priority holds up the
-    others. And it freezes the objects that exist now out of the garbage collector
-    (``gc.freeze``), so its full collections, which stop every thread, stay short. Raising
-    priority needs CAP_SYS_NICE (root); returns whether it was raised.
+    Call it once before starting a :class:`Recorder`: it freezes the objects that exist now out
+    of the garbage collector (``gc.freeze``), so full collections — which stop every thread —
+    stay short, and calls :func:`raise_process_priority`, so the 1 kHz capture and the chunk
+    closes, which bound what a crash loses, are delayed less. Returns whether the priority was
+    raised.
     """
     gc.collect()
     gc.freeze()
-    try:
-        current = os.getpriority(os.PRIO_PROCESS, 0)
-        os.setpriority(os.PRIO_PROCESS, 0, max(-20, current - nice_steps))  # Linux: this thread
-    except (OSError, AttributeError) as error:
-        _log.info("recording at normal priority (%s)", error)
-        return False
-    return True
+    return raise_process_priority(nice_steps)
