@@ -294,18 +294,22 @@ class Recorder:
         else:
             self.backend.guide(step.targets)
 
+    def _take(self, states: list[RobotState]) -> list[RobotState]:
+        for state in states:
+            self._handoff.offer(state)
+            self._live.push(state)
+        if states:
+            self._latest = states[-1]
+        return states
+
     def _capture_loop(self) -> None:
         config = self.config
         next_status = next_garment = time.monotonic()
         try:
             while not self._stop.is_set():
                 started = time.monotonic()
-                states = self.backend.drain(timeout=0.05)
-                for state in states:
-                    self._handoff.offer(state)
-                    self._live.push(state)
+                states = self._take(self.backend.drain(timeout=0.05))
                 if states:
-                    self._latest = states[-1]
                     self._step_driver(states[-1])
                 if started >= next_garment:
                     next_garment = _next_tick(next_garment, config.garment_interval, started)
@@ -320,6 +324,8 @@ class Recorder:
                 rest = config.poll_interval - (time.monotonic() - started)
                 if rest > 0:
                     self._stop.wait(rest)
+            if self._end is not None and not self._end[0].abnormal:
+                self._take(self.backend.drain(timeout=0.0))  # every cycle up to the stop
         except BackendError as error:
             _log.error("robot error while recording %s: %s", self.session_id, error)
             self._event(EventKind.BACKEND_ERROR, str(error))
