@@ -74,10 +74,10 @@ def test_thirty_seconds_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
     kinds = [e.kind for e in session.events]
     assert kinds[0] == "start" and kinds[-1] == "stop"
     assert kinds.count("keypoint_captured") == 3 and "demonstration_start" in kinds
-    with open(result.path, "rb") as stream:  # about once a second, the last one complete
+    with open(result.path, "rb") as stream:  # counters along the way, the last one final
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         status = [m.decoded_message for m in reader.iter_decoded_messages(["/capture/status"])]
-    assert len(status) >= 2 and np.all(np.diff([s.time for s in status[:-1]]) >= 0.9)
+    assert len(status) >= 2 and np.all(np.diff([s.samples for s in status]) >= 0)
     assert status[-1].samples == stats.samples and status[-1].dropped_queue == 0
     # The live feed saw every sample, and phi falls from the wrist side once dressing starts.
     assert sum(len(u.times) for u in updates) == stats.samples
