@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -12,7 +13,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from dresscapture.capture import CaptureConfig, Recorder
+from dresscapture.capture import CaptureConfig, Recorder, raise_process_priority
 from dresscapture.errors import GeometryError
 from dresscapture.geometry import DressingFrame
 from dresscapture.robots.base import Mode
@@ -41,6 +42,17 @@ def _record(store, seconds, *, backend_config=None, config=None, driver=None, ob
     return recorder.result
 
 
+@contextlib.contextmanager
+def _recording_priority():
+    """Record the way ``dresscapture record`` does: at raised priority where permitted."""
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    raise_process_priority()  # threads started inside inherit it
+    try:
+        yield
+    finally:
+        os.setpriority(os.PRIO_PROCESS, 0, before)
+
+
 def _seq_gaps(path):
     seq = read_session(path).arms[0].seq
     return int(np.sum(np.diff(seq) - 1)), seq
@@ -50,7 +62,8 @@ def test_thirty_seconds_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
     store = SessionStore(tmp_path)
     dresser = SyntheticDresser.for_seed(4, demo_duration=26.0)
     updates: list[LiveUpdate] = []
-    result = _record(store, 30.0, driver=dresser, observer=updates.append)
+    with _recording_priority():
+        result = _record(store, 30.0, driver=dresser, observer=updates.append)
     stats = result.stats
     with capsys.disabled():
         print(f"\n[capture] {result.summary_line()}")
@@ -272,7 +285,8 @@ def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path)
 @pytest.mark.soak
 def test_ten_minutes_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
     store = SessionStore(tmp_path)
-    result = _record(store, 600.0, driver=SyntheticDresser.for_seed(6, demo_duration=600.0))
+    with _recording_priority():
+        result = _record(store, 600.0, driver=SyntheticDresser.for_seed(6, demo_duration=600.0))
     stats = result.stats
     with capsys.disabled():
         print(f"\n[capture soak] {result.summary_line()}")
