@@ -151,8 +151,11 @@ def test_a_robot_error_closes_the_recording_cleanly_and_marks_it(tmp_path):
     assert result.stats.ended is EndReason.BACKEND_ERROR and "reflex" in result.stats.message
     summary = read_summary(result.path)
     assert summary.ended is EndReason.BACKEND_ERROR
-    assert 400 <= summary.samples <= 600
-    assert "backend_error" in [e.kind for e in read_session(result.path).events]
+    session = read_session(result.path)
+    times = session.arms[0].time
+    assert summary.samples == times.size > 0 and times[-1] < 0.5, "every cycle before the error"
+    assert np.all(np.diff(session.arms[0].seq) == 1)
+    assert "backend_error" in [e.kind for e in session.events]
     entry = store.entry(result.session_id)
     assert entry.broken is None and not entry.kept, "kept only if someone decides so"
 
