@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -12,7 +13,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from dresscapture.capture import CaptureConfig, Recorder
+from dresscapture.capture import CaptureConfig, Recorder, raise_process_priority
 from dresscapture.errors import GeometryError
 from dresscapture.geometry import DressingFrame
 from dresscapture.robots.base import Mode
@@ -41,6 +42,17 @@ def _record(store, seconds, *, backend_config=None, config=None, driver=None, ob
     return recorder.result
 
 
+@contextlib.contextmanager
+def _recording_priority():
+    """Record the way ``dresscapture record`` does: at raised priority where permitted."""
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    raise_process_priority()  # threads started inside inherit it
+    try:
+        yield
+    finally:
+        os.setpriority(os.PRIO_PROCESS, 0, before)
+
+
 def _seq_gaps(path):
     seq = read_session(path).arms[0].seq
     return int(np.sum(np.diff(seq) - 1)), seq
@@ -50,7 +62,8 @@ def test_thirty_seconds_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
     store = SessionStore(tmp_path)
     dresser = SyntheticDresser.for_seed(4, demo_duration=26.0)
     updates: list[LiveUpdate] = []
-    result = _record(store, 30.0, driver=dresser, observer=updates.append)
+    with _recording_priority():
+        result = _record(store, 30.0, driver=dresser, observer=updates.append)
     stats = result.stats
     with capsys.disabled():
         print(f"\n[capture] {result.summary_line()}")
@@ -74,7 +87,11 @@ def test_thirty_seconds_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
     kinds = [e.kind for e in session.events]
     assert kinds[0] == "start" and kinds[-1] == "stop"
     assert kinds.count("keypoint_captured") == 3 and "demonstration_start" in kinds
-    assert session.summary.message_counts["/capture/status"] >= 29
+    with open(result.path, "rb") as stream:  # counters along the way, the last one final
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        status = [m.decoded_message for m in reader.iter_decoded_messages(["/capture/status"])]
+    assert len(status) >= 2 and np.all(np.diff([s.samples for s in status]) >= 0)
+    assert status[-1].samples == stats.samples and status[-1].dropped_queue == 0
     # The live feed saw every sample, and phi falls from the wrist side once dressing starts.
     assert sum(len(u.times) for u in updates) == stats.samples
     assert updates[-1].status.state is CaptureState.ENDED
@@ -134,8 +151,11 @@ def test_a_robot_error_closes_the_recording_cleanly_and_marks_it(tmp_path):
     assert result.stats.ended is EndReason.BACKEND_ERROR and "reflex" in result.stats.message
     summary = read_summary(result.path)
     assert summary.ended is EndReason.BACKEND_ERROR
-    assert 400 <= summary.samples <= 600
-    assert "backend_error" in [e.kind for e in read_session(result.path).events]
+    session = read_session(result.path)
+    times = session.arms[0].time
+    assert summary.samples == times.size > 0 and times[-1] < 0.5, "every cycle before the error"
+    assert np.all(np.diff(session.arms[0].seq) == 1)
+    assert "backend_error" in [e.kind for e in session.events]
     entry = store.entry(result.session_id)
     assert entry.broken is None and not entry.kept, "kept only if someone decides so"
 
@@ -202,7 +222,7 @@ def _mount_tmpfs(target, size: str) -> bool:
 def test_a_full_disk_stops_the_recorder_with_a_valid_file(tmp_path):
     mount = tmp_path / "small"
     mount.mkdir()
-    if not _mount_tmpfs(mount, "512k"):
+    if not _mount_tmpfs(mount, "1m"):
         pytest.skip("mounting a size-limited tmpfs needs root; the RLIMIT_FSIZE test covers it")
     try:
         store = SessionStore(mount)
@@ -225,11 +245,11 @@ def test_a_full_disk_stops_the_recorder_with_a_valid_file(tmp_path):
 
 
 def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path):
-    # RLIMIT_FSIZE makes the kernel refuse writes past 250 kB (EFBIG): a full disk without root.
+    # RLIMIT_FSIZE makes the kernel refuse writes past 600 kB (EFBIG): a full disk without root.
     script = (
         "import resource, signal, sys;"
         "signal.signal(signal.SIGXFSZ, signal.SIG_IGN);"
-        "resource.setrlimit(resource.RLIMIT_FSIZE, (250_000, 250_000));"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (600_000, 600_000));"
         "from dresscapture.cli import main;"
         "sys.exit(main(sys.argv[1:]))"
     )
@@ -254,7 +274,7 @@ def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path)
     assert done.returncode == 1, done.stderr
     assert "file-size limit" in done.stderr and "closed normally" in done.stderr
     (path,) = tmp_path.glob("*.mcap")
-    assert path.stat().st_size <= 250_000
+    assert path.stat().st_size <= 600_000
     summary = read_summary(path)
     assert summary.ended is EndReason.DISK_FULL and summary.samples > 100
     assert _seq_gaps(path)[0] == 0
@@ -268,7 +288,8 @@ def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path)
 @pytest.mark.soak
 def test_ten_minutes_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
     store = SessionStore(tmp_path)
-    result = _record(store, 600.0, driver=SyntheticDresser.for_seed(6, demo_duration=600.0))
+    with _recording_priority():
+        result = _record(store, 600.0, driver=SyntheticDresser.for_seed(6, demo_duration=600.0))
     stats = result.stats
     with capsys.disabled():
         print(f"\n[capture soak] {result.summary_line()}")
@@ -288,7 +309,7 @@ def test_a_write_that_fails_past_the_reserve_leaves_a_valid_file(tmp_path):
     if not _mount_tmpfs(mount, "1m"):
         pytest.skip("mounting a size-limited tmpfs needs root")
     try:
-        (mount / "filler").write_bytes(bytes(1024 * 1024 - 300 * 1024))
+        (mount / "filler").write_bytes(bytes(1024 * 1024 - 400 * 1024))
         path = mount / "s.mcap"
         writer = SessionWriter(
             path,
