@@ -55,10 +55,10 @@ def plot_evaluation(evaluation: Evaluation, path: Path) -> None:
     right.set_title("Effectiveness against posture")
     right.axhline(100, color="0.8", linewidth=0.8, zorder=0)
     right.legend(fontsize=8)
-    values = [100 * t.effectiveness for t in evaluation.trials] or [0.0]
-    low = min(-5.0, min(values) - 5.0)  # the metric is unclipped: behind the elbow is negative
+    everything = [100 * t.effectiveness for t in evaluation.trials] or [0.0]
+    low = min(-5.0, min(everything) - 5.0)  # unclipped metric: still on the forearm is negative
     for axis in (left, right):
-        axis.set_ylim(low, max(115.0, max(values) + 5.0))
+        axis.set_ylim(low, max(115.0, max(everything) + 5.0))
         axis.grid(alpha=0.3)
     demos = ", ".join(f"{100 * d.outcome.effectiveness:.0f}" for d in evaluation.demos)
     figure.suptitle(f"MuJoCo twin, seed {evaluation.seed}; expert demonstrations: {demos} %",
