@@ -132,7 +132,9 @@ def test_gripper_grasps_only_at_the_grasp_point_and_releases():
         robot.set_mode(Mode.GUIDING)
         point = robot.grasp_points()[0]
         robot.guide({0: point})
-        _advance(robot, 1.5)
+        # The force bound caps the approach at about F_max / D = 0.1 m/s.
+        states = _advance(robot, 3.0)
+        assert np.linalg.norm(states[-1].arms[0].ee_position - point) < 0.01
         assert robot.gripper(0, Gripper.GRASP) is True
         garment = robot.garment_state()
         assert garment.held == (True, False) and garment.armscye.shape == (24, 3)
@@ -152,10 +154,39 @@ def test_realtime_pacing_does_not_run_ahead_of_the_clock():
         assert elapsed_sim > 0.05  # and it did run
 
 
-def test_a_diverged_simulation_is_reported_by_drain():
+def test_a_diverged_simulation_is_reported_by_drain(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning log into the working directory
     with SimBackend(_free()) as robot:
         robot.drain()
         robot._twin.data.qvel[:] = np.inf  # a numerical blow-up
         with pytest.raises(BackendError, match=r"diverged|stopped"):
             for _ in range(50):
                 robot.drain(timeout=0.2)
+
+
+def test_free_running_is_the_same_every_run():
+    def run() -> np.ndarray:
+        with SimBackend(_free(seed=3)) as robot:
+            robot.set_mode(Mode.GUIDING)
+            start = robot.read_state().arms[1].ee_position
+            states = robot.drain(timeout=1.0)
+            while states[-1].time < 0.6:  # a driver reacting to each batch of states
+                robot.guide({1: start + np.array([0.0, 0.0, 0.2 * states[-1].time])})
+                states = robot.drain(timeout=0.01)
+            assert robot.gripper(1, Gripper.GRASP) is False
+            return np.concatenate([robot.read_state().arms[1].q, robot.snapshot().qpos])
+
+    np.testing.assert_array_equal(run(), run())
+
+
+def test_starting_grasped_holds_the_armscye_and_the_expert_can_pull_at_once():
+    with SimBackend(_free(start_grasped=True)) as robot:
+        assert robot.garment_state().held == (True, True)
+        assert robot.gripper(0, Gripper.GRASP) is True  # already holding
+        points = robot.grasp_points()
+        state = robot.read_state()
+        for arm in range(2):
+            assert np.linalg.norm(state.arms[arm].ee_position - points[arm]) < 0.005
+        robot.run_for(0.5)
+        assert robot.garment_state().held == (True, True)
+        assert not robot.garment_state().fell_off

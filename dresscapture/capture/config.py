@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 from dataclasses import dataclass, field
@@ -77,18 +78,33 @@ class RecordingResult:
         )
 
 
-def raise_process_priority(nice: int = -10) -> bool:
-    """Best effort: run the calling thread, and every thread it starts afterwards, at ``nice``.
+def raise_process_priority(steps: int = 10) -> bool:
+    """Best effort: make the calling thread, and every thread it starts afterwards, ``steps``
+    nice levels more urgent than now (at most -20).
 
-    Call it once, before starting a :class:`Recorder`, in a process whose main job is
-    recording (``dresscapture record`` does): on a busy machine the 1 kHz capture and the chunk
-    closes, which bound what a crash loses, are then delayed less. All threads of the process
-    should get it, not only the recorder's — a thread holding the GIL at normal priority would
-    hold up the others. Needs CAP_SYS_NICE (root) to go below 0; returns False without it.
+    For processes that drive or record the arms at 1 kHz: on a busy machine their threads are
+    then delayed less. Call it before starting threads — all of them should get it, since one
+    holding the GIL at normal priority holds up the others. Needs CAP_SYS_NICE (root); returns
+    whether the priority was raised.
     """
     try:
-        os.setpriority(os.PRIO_PROCESS, 0, nice)  # Linux: the calling thread; inherited
+        current = os.getpriority(os.PRIO_PROCESS, 0)
+        os.setpriority(os.PRIO_PROCESS, 0, max(-20, current - steps))  # Linux: this thread
     except (OSError, AttributeError) as error:
-        _log.info("recording at normal priority (%s)", error)
+        _log.info("running at normal priority (%s)", error)
         return False
     return True
+
+
+def prepare_recording_process(nice_steps: int = 10) -> bool:
+    """Best effort: set up a process whose main job is recording (``dresscapture record``).
+
+    Call it once before starting a :class:`Recorder`: it freezes the objects that exist now out
+    of the garbage collector (``gc.freeze``), so full collections — which stop every thread —
+    stay short, and calls :func:`raise_process_priority`, so the 1 kHz capture and the chunk
+    closes, which bound what a crash loses, are delayed less. Returns whether the priority was
+    raised.
+    """
+    gc.collect()
+    gc.freeze()
+    return raise_process_priority(nice_steps)
