@@ -16,17 +16,22 @@ import argparse
 import logging
 import sys
 import time
+from collections.abc import Callable
 
+import numpy as np
 from tqdm import tqdm
 
 from dresscapture.capture import Recorder, RecordingResult, prepare_recording_process
 from dresscapture.errors import BackendError
-from dresscapture.robots.base import Backend, Driver, Gripper, Mode
+from dresscapture.robots.base import Backend, Gripper, Mode
 from dresscapture.session.live import CaptureState, LiveUpdate
 from dresscapture.session.records import EndReason, EventKind, Garment, Subject, TrialInfo
 from dresscapture.session.store import SessionStore, resolve_store
 
 _log = logging.getLogger(__name__)
+
+#: Runs one trial's procedure on a started recorder; returns a note for the operator.
+_Procedure = Callable[[Recorder], str]
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -46,7 +51,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument("--seed", type=int, default=0, help="seed of the first trial's posture")
     parser.add_argument("--garment", choices=("tight", "loose"), default="tight")
     parser.add_argument(
-        "--armscye-circumference", type=float, default=0.30, help="metres (default 0.30)"
+        "--armscye-circumference",
+        type=float,
+        help="metres (synthetic; default 0.30 — the twin's garment has its own)",
     )
     parser.add_argument("--operator", default="", help="who recorded")
     parser.add_argument("--subject", default="", help="pseudonymous subject id")
@@ -55,38 +62,74 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.set_defaults(func=run)
 
 
-def _backend_and_driver(kind: str, seed: int, duration: float | None) -> tuple[Backend, Driver]:
-    if kind == "synthetic":
-        from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
-        from dresscapture.robots.synthetic_driver import SyntheticDresser
+def _synthetic(args: argparse.Namespace, seed: int) -> tuple[Backend, TrialInfo, _Procedure]:
+    from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
+    from dresscapture.robots.synthetic_driver import SyntheticDresser
 
-        backend = SyntheticBackend(SyntheticConfig(seed=seed))
-        return backend, SyntheticDresser.for_seed(seed)
+    circumference = args.armscye_circumference or 0.30
+    trial = _trial(args, Garment(kind=args.garment, armscye_circumference=circumference))
+    backend = SyntheticBackend(SyntheticConfig(seed=seed))
+
+    def procedure(recorder: Recorder) -> str:
+        recorder.set_driver(SyntheticDresser.for_seed(seed))
+        recorder.wait(timeout=args.duration)
+        return ""
+
+    return backend, trial, procedure
+
+
+def _twin(args: argparse.Namespace, seed: int) -> tuple[Backend, TrialInfo, _Procedure]:
     try:
-        import dresscapture.robots.sim  # noqa: F401
+        from dresscapture.capture.twin import record_twin_demonstration
+        from dresscapture.robots.sim import SimBackend, SimConfig
     except ImportError as error:
         raise BackendError(
-            "the MuJoCo twin backend (dresscapture.robots.sim) is not available in this "
-            f"installation ({error}); record with --backend synthetic meanwhile"
+            f"the MuJoCo twin cannot be loaded ({error}); check the MuJoCo installation "
+            "(scripts/setup) or record with --backend synthetic"
         ) from error
-    raise BackendError(
-        "recording from the MuJoCo twin is not wired up yet; record with --backend synthetic"
+    psi_deg = float(np.random.default_rng(seed).uniform(121.0, 148.0))  # the paper's range
+    config = SimConfig.posture(psi_deg, args.garment, realtime=True, seed=seed)
+    subject = config.subject
+    trial = _trial(
+        args,
+        Garment(kind=args.garment, armscye_circumference=config.garment.armscye_circumference),
+        Subject(
+            id=args.subject or "twin",
+            forearm_length=subject.forearm_length,
+            upper_arm_length=subject.upper_arm_length,
+            upper_arm_circumference=subject.arm_circumference,
+        ),
+    )
+    backend = SimBackend(config)
+
+    def procedure(recorder: Recorder) -> str:
+        measured = record_twin_demonstration(backend, recorder, seed=seed, timeout=args.duration)
+        if measured is None:
+            return "stopped by --duration before the demonstration ended"
+        state = "the garment fell off" if measured.fell_off else "dressed"
+        return f"{state}: effectiveness {100 * measured.effectiveness:.1f} % (measured)"
+
+    return backend, trial, procedure
+
+
+def _trial(args: argparse.Namespace, garment: Garment, subject: Subject | None = None) -> TrialInfo:
+    return TrialInfo(
+        garment=garment,
+        subject=subject or Subject(id=args.subject),
+        operator=args.operator,
+        notes=args.notes,
     )
 
 
 def _record_trial(args: argparse.Namespace, store: SessionStore, seed: int) -> RecordingResult:
-    trial = TrialInfo(
-        garment=Garment(kind=args.garment, armscye_circumference=args.armscye_circumference),
-        subject=Subject(id=args.subject),
-        operator=args.operator,
-        notes=args.notes,
-    )
-    backend, driver = _backend_and_driver(args.backend, seed, args.duration)
+    make = _twin if args.backend == "sim" else _synthetic
+    backend, trial, procedure = make(args, seed)
     with backend:
-        for arm in range(len(backend.info.arms)):
-            backend.gripper(arm, Gripper.GRASP)
+        if args.backend == "synthetic":  # the twin's expert grasps the garment itself
+            for arm in range(len(backend.info.arms)):
+                backend.gripper(arm, Gripper.GRASP)
         backend.set_mode(Mode.GUIDING)
-        recorder = Recorder(backend, store, trial=trial, driver=driver)
+        recorder = Recorder(backend, store, trial=trial)
         bar = tqdm(
             total=args.duration,
             unit="s",
@@ -113,16 +156,21 @@ def _record_trial(args: argparse.Namespace, store: SessionStore, seed: int) -> R
             bar.refresh()
 
         recorder.add_observer(show)
-        reason = EndReason.COMPLETED
+        reason, note = EndReason.COMPLETED, ""
         recorder.start()
         try:
-            recorder.wait(timeout=args.duration)
+            note = procedure(recorder)
         except KeyboardInterrupt:
             recorder.mark(EventKind.STOP_BUTTON, "Ctrl-C")
             reason = EndReason.STOPPED
+        except BackendError as error:  # e.g. a missed grasp: keep the recording, say why
+            recorder.mark(EventKind.NOTE, str(error))
+            reason, note = EndReason.STOPPED, str(error)
         finally:
-            result = recorder.stop(reason)
+            result = recorder.stop(reason, note)
             bar.close()
+    if note:
+        print(f"{result.session_id}: {note}")
     return result
 
 
