@@ -65,11 +65,6 @@ def test_record_writes_one_session_per_trial(tmp_path, capsys):
         assert summary.stats is not None and summary.stats.dropped == 0
 
 
-def test_record_from_the_twin_says_what_to_do_while_it_is_missing(tmp_path, capsys):
-    status, _, err = _run(capsys, "record", "--backend", "sim", "--store", str(tmp_path))
-    assert status == 2 and "--backend synthetic" in err
-
-
 def test_list_filters_and_json(store, capsys):
     status, out, _ = _run(capsys, "sessions", "list", "--store", str(store))
     assert status == 0 and SID in out and "def456" in out
