@@ -201,11 +201,14 @@ def test_a_failing_observer_is_unsubscribed_and_the_recording_goes_on(tmp_path):
     with SyntheticBackend() as robot, Recorder(robot, store, trial=TRIAL) as recorder:
         recorder.add_observer(bad)
         unsubscribe = recorder.add_observer(good)
-        time.sleep(0.5)
+        deadline = time.monotonic() + 10.0
+        while calls["good"] < 5 and time.monotonic() < deadline:
+            time.sleep(0.01)
         unsubscribe()
         seen = calls["good"]
-        time.sleep(0.2)
-    assert calls["bad"] == 1 and seen >= 5 and calls["good"] == seen
+        time.sleep(0.3)
+    assert calls["bad"] == 1 and seen >= 5
+    assert calls["good"] <= seen + 1, "at most the update already under way"
     assert recorder.result.dropped == 0
 
 

@@ -162,7 +162,8 @@ class LiveFeed:
         self._frame = frame
 
     def subscribe(self, observer: Observer) -> Callable[[], None]:
-        """Register an observer; returns a function that unregisters it."""
+        """Register an observer; returns a function that unregisters it (an update already
+        being delivered may still reach it once)."""
         with self._lock:
             self._observers.append(observer)
 
