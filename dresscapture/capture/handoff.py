@@ -32,6 +32,10 @@ class _Op:
 
 _STOP = object()
 
+#: Most control cycles per chunk when the writer catches up after falling behind, so chunks
+#: (what a crash can lose, and what the disk-full reserve must cover) stay small.
+CATCH_UP_CHUNK = 200
+
 
 class Handoff:
     """Queue and counters between one capture thread and one writer thread."""
@@ -104,10 +108,15 @@ class Handoff:
             running = True
             while running:
                 try:
+                    pending = 0
                     while True:
                         item = get()
                         if isinstance(item, RobotState):
                             writer.write_state(item)
+                            pending += 1
+                            if pending >= CATCH_UP_CHUNK:  # catching up: keep chunks small
+                                writer.flush()
+                                pending = 0
                         elif isinstance(item, _Op):
                             item.func(writer)
                         elif item is _STOP:
