@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -304,20 +305,21 @@ class Recorder:
 
     def _capture_loop(self) -> None:
         config = self.config
-        next_status = next_garment = time.monotonic()
+        next_status = time.monotonic()
+        next_garment = -math.inf  # on the backend's clock: a free-running twin has its own pace
         try:
             while not self._stop.is_set():
                 started = time.monotonic()
                 states = self._take(self.backend.drain(timeout=0.05))
                 if states:
                     self._step_driver(states[-1])
-                if started >= next_garment:
-                    next_garment = _next_tick(next_garment, config.garment_interval, started)
-                    garment = self.backend.garment_state()
-                    if garment is not None:
-                        self._put_op(
-                            functools.partial(SessionWriter.write_garment, garment=garment)
-                        )
+                    if states[-1].time >= next_garment:
+                        garment = self.backend.garment_state()
+                        if garment is not None and garment.time >= next_garment:
+                            next_garment = garment.time + config.garment_interval
+                            self._put_op(
+                                functools.partial(SessionWriter.write_garment, garment=garment)
+                            )
                 if started >= next_status:
                     next_status = _next_tick(next_status, config.status_interval, started)
                     self._write_status()
