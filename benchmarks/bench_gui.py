@@ -177,11 +177,10 @@ def _feed_thread(live: LivePlot, stop: threading.Event) -> threading.Thread:
 
 def bench_recording(app: QtWidgets.QApplication, seconds: float) -> None:
     from dresscapture.robots.sim import SimBackend, SimConfig
-    from dresscapture.sim.expert import DressingExpert, ExpertStyle
-
     from dresscapture.session.keypoints import KeypointSet
     from dresscapture.session.records import Garment, TrialInfo
     from dresscapture.session.store import SessionStore
+    from dresscapture.sim.expert import DressingExpert, ExpertStyle
     from ui.backends import prepare_demonstration, renderer_for
     from ui.record_page import RecordPage
 

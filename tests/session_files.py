@@ -76,11 +76,12 @@ def make_states(n: int, seed: int = 0, start_seq: int = 0) -> list[RobotState]:
     return states
 
 
-def trial(garment: str = "tight", operator: str = "ana") -> TrialInfo:
+def trial(garment: str = "tight", operator: str = "ana", kind: str = "demonstration") -> TrialInfo:
     return TrialInfo(
         garment=Garment(kind=garment, armscye_circumference=0.31, name="M"),  # type: ignore[arg-type]
         subject=Subject(id="S07", forearm_length=0.26, upper_arm_length=0.3),
         operator=operator,
+        kind=kind,  # type: ignore[arg-type]
     )
 
 
@@ -137,8 +138,9 @@ def write_session(
     return states
 
 
-def write_demo_session(path: Path, seed: int, n: int = 1500) -> None:
-    """A demonstration session made from the synthetic dresser's path (keypoints included)."""
+def write_demo_session(path: Path, seed: int, n: int = 1500, kind: str = "demonstration") -> None:
+    """A session made from the synthetic dresser's path (keypoints included); ``kind`` is the
+    trial's (a ``"replay"`` looks the same, and is told apart by its metadata alone)."""
     from dresscapture.robots.synthetic_driver import SyntheticDresser
 
     dresser = SyntheticDresser.for_seed(seed)
@@ -147,7 +149,7 @@ def write_demo_session(path: Path, seed: int, n: int = 1500) -> None:
     writer = SessionWriter(
         path,
         session_id=path.stem,
-        trial=trial(),
+        trial=trial(kind=kind),
         backend=BACKEND,
         origin=ClockOrigin(backend_time=0.0, unix_ns=time.time_ns()),
     )

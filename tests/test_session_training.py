@@ -7,9 +7,10 @@ import pytest
 
 from dresscapture.cli import main
 from dresscapture.policy import BimanualPolicy
+from dresscapture.session.policies import latest_policy
 from dresscapture.session.reader import read_session
 from dresscapture.session.store import SessionStore
-from dresscapture.session.training import demonstration_from_session
+from dresscapture.session.training import demonstration_from_session, kept_session_paths
 from tests.session_files import write_demo_session, write_session
 
 IDS = [f"20250401T10000{k}Z-00000{k}" for k in range(5)]
@@ -88,3 +89,25 @@ def test_train_refuses_a_store_with_broken_files_until_they_are_dealt_with(
     finally:
         cut.unlink()
         cut.with_name(cut.stem + ".annotations.json").unlink(missing_ok=True)
+
+
+def test_replays_never_train_and_train_writes_the_stores_next_policy(demo_store, capsys):
+    replay = demo_store / "20250401T120000Z-replay.mcap"
+    write_demo_session(replay, seed=30, kind="replay")
+    store = SessionStore(demo_store)
+    try:
+        assert kept_session_paths(store) == [demo_store / f"{sid}.mcap" for sid in IDS]
+        argv = ["train", "--store", str(demo_store), "--no-progress", "--max-components", "3"]
+        assert main(argv) == 0
+        first = latest_policy(store)
+        assert first is not None and first.parent == demo_store / "policies"
+        names = [d.name for d in BimanualPolicy.load(first).report.demonstrations]
+        assert names == IDS, "the replay session is not a demonstration"
+        assert main(argv) == 0
+        second = latest_policy(store)
+        assert second is not None and second != first and first.exists(), "earlier ones stay"
+        assert str(second) in capsys.readouterr().out
+    finally:
+        replay.unlink()
+        for policy in (demo_store / "policies").glob("*.npz"):
+            policy.unlink()

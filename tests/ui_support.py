@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from dresscapture.sim.render import OrbitCamera
 from numpy.typing import NDArray
+
+from dresscapture.sim.render import OrbitCamera
 
 #: A small scene of our own for the 3-D view's tests: a floor, a box and a capsule "arm".
 SMALL_SCENE = """

@@ -13,11 +13,11 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from dresscapture.sim.render import OrbitCamera
 from numpy.typing import NDArray
 
 from dresscapture.errors import BackendError
 from dresscapture.robots.base import Backend, Driver, Gripper, Mode
+from dresscapture.sim.render import OrbitCamera
 from ui.scene_view import RendererFactory
 
 BackendKind = Literal["sim", "real", "synthetic"]

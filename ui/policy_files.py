@@ -1,45 +1,22 @@
-"""Where the app keeps policies: ``<store>/policies/policy-<UTC time>.npz``, the newest active.
+"""The app's policies: the store's newest is active (:mod:`dresscapture.session.policies`).
 
 Retraining never overwrites: each run writes a new file (saved by the core with its provenance)
-and the previous ones stay, so an operator can go back to any of them with
-``dresscapture replay --policy FILE``. Reading and writing the files is the core's
-(:meth:`BimanualPolicy.save` / :meth:`BimanualPolicy.load`); this module only names them.
+and the previous ones stay. Reading and writing the files is the core's
+(:meth:`BimanualPolicy.save` / :meth:`BimanualPolicy.load`, ``dresscapture train``'s function).
 """
 
 from __future__ import annotations
 
-import datetime as dt
 import threading
 from collections.abc import Callable, Sequence
-from pathlib import Path
 
 from dresscapture.errors import SessionError
 from dresscapture.policy import BimanualPolicy, Demonstration
+from dresscapture.session.policies import latest_policy, new_policy_path
 from dresscapture.session.reader import read_session
 from dresscapture.session.store import SessionStore
 from dresscapture.session.training import demonstration_from_session, train_from_store
 from ui.training_panel import TrainingOutcome
-
-POLICY_FOLDER = "policies"
-
-
-def policies_dir(store: SessionStore) -> Path:
-    return store.root / POLICY_FOLDER
-
-
-def new_policy_path(store: SessionStore, now: dt.datetime | None = None) -> Path:
-    """A fresh file name that sorts after every earlier policy of the store."""
-    moment = (now or dt.datetime.now(dt.UTC)).astimezone(dt.UTC)
-    folder = policies_dir(store)
-    path = folder / f"policy-{moment:%Y%m%dT%H%M%S%fZ}.npz"
-    return path
-
-
-def latest_policy(store: SessionStore) -> Path | None:
-    """The active (newest) policy file of the store, if any."""
-    folder = policies_dir(store)
-    files = sorted(folder.glob("policy-*.npz")) if folder.is_dir() else []
-    return files[-1] if files else None
 
 
 def demonstrations_of(store: SessionStore, session_ids: Sequence[str]) -> list[Demonstration]:

@@ -17,9 +17,10 @@ from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
-from dresscapture.sim.render import OrbitCamera
 from numpy.typing import NDArray
 from PySide6 import QtCore, QtGui, QtWidgets
+
+from dresscapture.sim.render import OrbitCamera
 
 _log = logging.getLogger(__name__)
 

@@ -18,10 +18,9 @@ from __future__ import annotations
 import threading
 from collections.abc import Mapping
 
-from dresscapture.sim.expert import Approach, DressingExpert, ExpertStyle, TouchKeypoints
-
 from dresscapture.errors import BackendError
 from dresscapture.robots.base import Backend, FloatArray, Gripper, RobotState
+from dresscapture.sim.expert import Approach, DressingExpert, ExpertStyle, TouchKeypoints
 
 #: The arms that hold the garment in a demonstration.
 ARMS = (0, 1)

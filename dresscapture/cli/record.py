@@ -49,6 +49,20 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument("--duration", type=float, help="longest recording per trial, seconds")
     parser.add_argument("--trials", type=int, default=1, help="number of trials to record")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first trial's posture")
+    parser.add_argument(
+        "--psi",
+        type=float,
+        nargs="+",
+        metavar="DEG",
+        help="twin: the subject's elbow angle of each trial, degrees (one trial per angle; "
+        "default one drawn from the seed in 121–148°)",
+    )
+    parser.add_argument(
+        "--free-running",
+        action="store_true",
+        help="twin: simulate as fast as the machine allows, not at wall-clock pace "
+        "(headless runs; every control cycle is still recorded)",
+    )
     parser.add_argument("--garment", choices=("tight", "loose"), default="tight")
     parser.add_argument(
         "--armscye-circumference",
@@ -82,23 +96,20 @@ def _twin(args: argparse.Namespace, seed: int) -> tuple[Backend, TrialInfo, _Pro
     try:
         from dresscapture.capture.twin import record_twin_demonstration
         from dresscapture.robots.sim import SimBackend, SimConfig
+        from dresscapture.sim.trial import twin_trial
     except ImportError as error:
         raise BackendError(
             f"the MuJoCo twin cannot be loaded ({error}); check the MuJoCo installation "
             "(scripts/setup) or record with --backend synthetic"
         ) from error
-    psi_deg = float(np.random.default_rng(seed).uniform(121.0, 148.0))  # the paper's range
-    config = SimConfig.posture(psi_deg, args.garment, realtime=True, seed=seed)
-    subject = config.subject
-    trial = _trial(
-        args,
-        Garment(kind=args.garment, armscye_circumference=config.garment.armscye_circumference),
-        Subject(
-            id=args.subject or "twin",
-            forearm_length=subject.forearm_length,
-            upper_arm_length=subject.upper_arm_length,
-            upper_arm_circumference=subject.arm_circumference,
-        ),
+    psi_deg = (
+        args.psi[seed - args.seed]
+        if args.psi
+        else float(np.random.default_rng(seed).uniform(121.0, 148.0))  # the paper's range
+    )
+    config = SimConfig.posture(psi_deg, args.garment, realtime=not args.free_running, seed=seed)
+    trial = twin_trial(
+        config, operator=args.operator, subject_id=args.subject or "twin", notes=args.notes
     )
     backend = SimBackend(config)
 
@@ -178,6 +189,10 @@ def run(args: argparse.Namespace) -> int:
     prepare_recording_process()
     if args.trials < 1:
         raise BackendError(f"--trials must be at least 1, got {args.trials}")
+    if args.psi:
+        if args.backend != "sim":
+            raise BackendError("--psi sets the twin's subject; use it with --backend sim")
+        args.trials = len(args.psi)
     if args.duration is not None and not args.duration > 0:
         raise BackendError(f"--duration must be positive, got {args.duration}")
     store = SessionStore(resolve_store(args.store))

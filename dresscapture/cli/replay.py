@@ -11,33 +11,45 @@ Example::
           --robots robots.json --preview
     $ dresscapture replay --policy models/tight.policy --keypoints keypoints.json \\
           --robots robots.json --run --speed 0.08 --store sessions
+    $ dresscapture replay --backend sim --store sessions --psi 133 --run   # the twin, measured
+
+On the twin (``--backend sim``) a fresh twin is built at ``--psi``; arm 0 touches the subject's
+keypoints, the arms taking part grasp the garment, the path is planned and (with ``--run``)
+followed, and the dressing effectiveness is measured and written into the replay's session.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from dresscapture.cli.robot import add_robot_file_argument, open_pair
 from dresscapture.errors import DresscaptureError
+from dresscapture.geometry import elbow_angle
 from dresscapture.replay import (
     DEFAULT_SPEED_CAP,
     HARD_MAX_SPEED,
     Replay,
+    ReplayPlan,
     ReplayResult,
     SafetyLimits,
     Workspace,
     plan_replay,
 )
-from dresscapture.replay.recording import ReplayRecording
+from dresscapture.replay.recording import run_recorded
+from dresscapture.session.keypoints import KeypointSet
+from dresscapture.session.policies import require_latest_policy
 from dresscapture.session.records import Garment, TrialInfo
-from dresscapture.session.store import SessionStore
+from dresscapture.session.store import SessionStore, resolve_store
+
+if TYPE_CHECKING:
+    from dresscapture.policy import BimanualPolicy, GeneratedPath
 
 KEYPOINTS = ("wrist", "elbow", "shoulder")
 
@@ -80,11 +92,20 @@ def describe(result: ReplayResult) -> list[str]:
 def _replay(args: argparse.Namespace) -> int:
     from dresscapture.policy import BimanualPolicy
 
+    store = SessionStore(resolve_store(args.store))
+    policy_path = args.policy or require_latest_policy(store)
+    policy = BimanualPolicy.load(policy_path)
+    print(f"policy {policy_path}")
+    record_into = store if args.store is not None else None
+    if args.backend == "sim":
+        return _replay_twin(args, policy, record_into)
+    if args.keypoints is None:
+        raise DresscaptureError(
+            "the real arms need the person's keypoints: --keypoints FILE "
+            "(`dresscapture robot keypoints` writes one)"
+        )
     wrist, elbow, shoulder = read_keypoints(args.keypoints)
-    policy = BimanualPolicy.load(args.policy)
-    generated = policy.generate(wrist, elbow, shoulder, n=args.points, single_arm=args.single_arm)
-    for warning in generated.warnings:
-        print(f"warning: {warning}")
+    generated = _generate(policy, (wrist, elbow, shoulder), args)
     workspace = Workspace.around(np.stack([wrist, elbow, shoulder]), padding=args.padding)
     limits = SafetyLimits(speed_cap=args.speed, workspace=workspace)
     arms = (0,) if args.single_arm else (0, 1)
@@ -106,36 +127,95 @@ def _replay(args: argparse.Namespace) -> int:
         if not args.yes and input("type 'yes' to move the arms: ").strip() != "yes":
             print("not confirmed: nothing moved")
             return 1
-        with contextlib.ExitStack() as stack:
-            on_states = None
-            recording: ReplayRecording | None = None
-            if args.store is not None:
-                trial = TrialInfo(
-                    garment=Garment(kind=args.garment, armscye_circumference=args.armscye),
-                    operator=args.operator,
-                )
-                recording = stack.enter_context(
-                    ReplayRecording(SessionStore(args.store), backend, trial)
-                )
-                recording.start(plan.path)
-                on_states = recording.write_states
-            result = _run(Replay(backend, plan, on_states=on_states))
-            if recording is not None:
-                recording.finish(result.reason, result.message)
-                print(f"recorded {recording.path}")
+        trial = TrialInfo(
+            garment=Garment(kind=args.garment, armscye_circumference=args.armscye),
+            operator=args.operator,
+        )
+        keypoints = KeypointSet.from_points(wrist, elbow, shoulder, method="typed")
+        result, session_id = _run(Replay(backend, plan), record_into, trial, keypoints)
+    if session_id is not None:
+        print(f"recorded session {session_id}")
     for line in describe(result):
         print(line)
     return 0 if result.ok else 3
 
 
-def _run(replay: Replay) -> ReplayResult:
-    """Run ``replay`` in a thread; Ctrl+C stops both arms."""
-    results: list[ReplayResult] = []
+def _generate(
+    policy: BimanualPolicy,
+    keypoints: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+    args: argparse.Namespace,
+) -> GeneratedPath:
+    wrist, elbow, shoulder = keypoints
+    generated = policy.generate(wrist, elbow, shoulder, n=args.points, single_arm=args.single_arm)
+    for warning in generated.warnings:
+        print(f"warning: {warning}")
+    return generated
+
+
+def _replay_twin(
+    args: argparse.Namespace, policy: BimanualPolicy, store: SessionStore | None
+) -> int:
+    """On a fresh twin: touch the keypoints (or take ``--keypoints``), grasp, plan, run, measure."""
+    from dresscapture.robots.sim import SimBackend, SimConfig
+    from dresscapture.sim.trial import Keypoints, measure_keypoints, replay_on_twin, twin_trial
+
+    psi_deg = args.psi if args.psi is not None else float(policy_psi_middle(policy))
+    config = SimConfig.posture(psi_deg, args.garment, realtime=args.realtime, seed=args.seed)
+    arms = (0,) if args.single_arm else (0, 1)
+
+    def confirm(plan: ReplayPlan) -> bool:
+        for line in plan.preview.lines():
+            print(line)
+        if not args.run:
+            print("preview only: the path was not followed (use --run to execute)")
+        return bool(args.run)
+
+    with SimBackend(config) as robot:
+        if args.keypoints is not None:
+            keypoints = Keypoints(*read_keypoints(args.keypoints))
+        else:
+            keypoints = measure_keypoints(robot, seed=args.seed)
+            psi = elbow_angle(keypoints.wrist, keypoints.elbow, keypoints.shoulder)
+            print(f"arm 0 touched the twin's subject's keypoints: ψ {np.rad2deg(psi):.1f}°")
+        generated = _generate(policy, keypoints.as_tuple(), args)
+        trial = replay_on_twin(
+            robot,
+            keypoints,
+            generated.positions,
+            generated.position_covariances,
+            arms=arms,
+            speed_cap=args.speed,
+            store=store,
+            trial=twin_trial(config, operator=args.operator, notes="replay"),
+            confirm=confirm,
+        )
+    if trial is None:
+        return 0
+    if trial.session_id is not None:
+        print(f"recorded session {trial.session_id}")
+    for line in describe(trial.replay):
+        print(line)
+    state = "the garment fell off" if trial.outcome.fell_off else "garment on the arm"
+    print(f"dressing effectiveness {100 * trial.outcome.effectiveness:.1f} % ({state})")
+    return 0 if trial.replay.ok else 3
+
+
+def policy_psi_middle(policy: BimanualPolicy) -> float:
+    """The middle of the elbow angles a policy was trained on, degrees."""
+    psis = [d.psi for d in policy.report.demonstrations]
+    return float(np.rad2deg(0.5 * (min(psis) + max(psis))))
+
+
+def _run(
+    replay: Replay, store: SessionStore | None, trial: TrialInfo, keypoints: KeypointSet
+) -> tuple[ReplayResult, str | None]:
+    """Run ``replay`` (recorded into ``store`` if given) in a thread; Ctrl+C stops both arms."""
+    results: list[tuple[ReplayResult, str | None]] = []
     errors: list[BaseException] = []
 
     def run() -> None:
         try:
-            results.append(replay.run())
+            results.append(run_recorded(replay, store, trial, keypoints=keypoints))
         except BaseException as error:  # shown in the main thread
             errors.append(error)
 
@@ -157,9 +237,31 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser = subparsers.add_parser(
         "replay", help="preview or run a generated path on the arms, under the safety limits"
     )
-    parser.add_argument("--policy", type=Path, required=True, help="trained policy file")
     parser.add_argument(
-        "--keypoints", type=Path, required=True, help="JSON with wrist, elbow, shoulder (world, m)"
+        "--backend",
+        choices=("real", "sim"),
+        default="real",
+        help="the real FR3 pair (--robots) or the MuJoCo twin",
+    )
+    parser.add_argument(
+        "--policy", type=Path, help="trained policy file (default the store's newest)"
+    )
+    parser.add_argument(
+        "--keypoints",
+        type=Path,
+        help="JSON with wrist, elbow, shoulder (world, m); required on the real arms, on the "
+        "twin arm 0 touches them when not given",
+    )
+    parser.add_argument(
+        "--psi",
+        type=float,
+        metavar="DEG",
+        help="twin: the subject's elbow angle, degrees "
+        "(default the middle of the policy's trained range)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="twin: seed of the garment placement")
+    parser.add_argument(
+        "--realtime", action="store_true", help="twin: pace the simulation at wall-clock time"
     )
     add_robot_file_argument(parser)
     mode = parser.add_mutually_exclusive_group()
@@ -177,8 +279,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--padding", type=float, default=0.35, help="workspace box around the keypoints, m"
     )
     parser.add_argument("--yes", action="store_true", help="do not ask before moving")
-    parser.add_argument("--store", type=Path, help="record the run as a session in this store")
+    parser.add_argument(
+        "--store",
+        type=Path,
+        help="record the run as a session in this store (also where the default policy is read: "
+        "$DRESSCAPTURE_STORE or sessions/ without it)",
+    )
     parser.add_argument("--garment", choices=("tight", "loose"), default="tight")
-    parser.add_argument("--armscye", type=float, default=0.30, help="armscye circumference, m")
+    parser.add_argument(
+        "--armscye", type=float, default=0.30, help="real arms: armscye circumference, m"
+    )
     parser.add_argument("--operator", default="", help="who ran it (session metadata)")
     parser.set_defaults(func=_replay)

@@ -5,16 +5,19 @@ refused until they are recovered, moved out or discarded.
 
 Example::
 
+    $ dresscapture train --store sessions                  # sessions/policies/policy-….npz
     $ dresscapture train --store sessions --out policy.npz
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from tqdm import tqdm
 
 from dresscapture.errors import SessionError
+from dresscapture.session.policies import new_policy_path
 from dresscapture.session.store import SessionStore, resolve_store
 from dresscapture.session.training import DEFAULT_RATE_HZ, kept_session_paths, train_from_store
 
@@ -30,7 +33,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "--store", help="session store folder (default $DRESSCAPTURE_STORE or sessions/)"
     )
-    parser.add_argument("--out", required=True, help="policy file to write (.npz)")
+    parser.add_argument(
+        "--out",
+        help="policy file to write (.npz; default a new STORE/policies/policy-<UTC time>.npz, "
+        "which becomes the store's active policy)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of every fit")
     parser.add_argument(
         "--max-components", type=int, default=12, help="largest K tried by the BIC sweep"
@@ -47,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
         raise SessionError(f"--max-components must be at least 1, got {args.max_components}")
     store = SessionStore(resolve_store(args.store))
     count = len(kept_session_paths(store))  # refuses broken stores before any work
+    output = Path(args.out) if args.out else new_policy_path(store)
+    output.parent.mkdir(parents=True, exist_ok=True)
     with (
         tqdm(
             total=count, desc="reading sessions", unit="session", disable=args.no_progress
@@ -61,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
 
         run_ = train_from_store(
             store,
-            args.out,
+            output,
             seed=args.seed,
             rate_hz=args.rate,
             on_session=lambda _: reading.update(),

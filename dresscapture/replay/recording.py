@@ -12,6 +12,8 @@ Example::
         recording.start(plan.path)
         result = Replay(backend, plan, on_states=recording.write_states).run()
         recording.finish(result.reason, result.message)
+
+or, the same in one call, :func:`run_recorded`.
 """
 
 from __future__ import annotations
@@ -24,8 +26,10 @@ from types import TracebackType
 from typing import Self
 
 from dresscapture.errors import SessionError
+from dresscapture.replay.runner import Replay, ReplayResult
 from dresscapture.replay.watch import EndReason
 from dresscapture.robots.base import Backend, RobotState, TimedPath
+from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.metadata import ClockOrigin
 from dresscapture.session.records import EndReason as SessionEnd
 from dresscapture.session.records import EventKind, RecordingStats, TrialInfo
@@ -62,8 +66,9 @@ class ReplayRecording:
         self._cpu = 0.0
         self._end: tuple[SessionEnd, str] = (SessionEnd.INTERRUPTED, "the replay did not finish")
 
-    def start(self, path: TimedPath) -> None:
-        """Create the file and record the path about to be executed."""
+    def start(self, path: TimedPath, keypoints: KeypointSet | None = None) -> None:
+        """Create the file and record the path about to be executed (and the keypoints it was
+        generated for, which give the session its ψ and dressing frame)."""
         self.store.create()
         now = self.backend.read_state().time
         self._writer = SessionWriter(
@@ -74,6 +79,9 @@ class ReplayRecording:
             origin=ClockOrigin(backend_time=now, unix_ns=time.time_ns()),
         )
         self._writer.write_event(now, EventKind.START, f"replay {self.session_id}")
+        if keypoints is not None:
+            self._writer.write_keypoints(keypoints, now)
+            self._writer.write_event(now, EventKind.KEYPOINTS_SET, "the replay's posture")
         self._writer.write_path(now, path, "replay")
         self._writer.write_event(now, EventKind.PATH_STARTED, "replay")
 
@@ -141,3 +149,27 @@ class ReplayRecording:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def run_recorded(
+    replay: Replay,
+    store: SessionStore | None,
+    trial: TrialInfo,
+    *,
+    keypoints: KeypointSet | None = None,
+    timeout: float | None = None,
+) -> tuple[ReplayResult, str | None]:
+    """Execute ``replay``; with a ``store``, record it there as a replay session (with the
+    ``keypoints`` the path was generated for).
+
+    Returns the result and the new session's id (``None`` without a store). The file is closed
+    whatever happens, its end record saying how the replay ended.
+    """
+    if store is None:
+        return replay.run(timeout=timeout), None
+    with ReplayRecording(store, replay.backend, trial) as recording:
+        recording.start(replay.plan.path, keypoints)
+        replay.on_states = recording.write_states
+        result = replay.run(timeout=timeout)
+        recording.finish(result.reason, result.message)
+    return result, recording.session_id

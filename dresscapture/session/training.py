@@ -72,9 +72,11 @@ class TrainingRun:
 
 
 def kept_session_paths(store: SessionStore) -> list[Path]:
-    """The files of the kept sessions, oldest first; refuses a store with unreadable files.
+    """The files of the kept demonstrations, oldest first; refuses a store with unreadable files.
 
-    Files being recorded are left out; broken files an operator discarded are ignored.
+    Files being recorded are left out; broken files an operator discarded are ignored. Replays
+    of generated paths (trial kind ``replay``) are trials of a policy, not demonstrations: they
+    never train one.
     """
     entries = store.entries()
     broken = [e for e in entries if e.broken not in (None, "recording") and not e.discarded]
@@ -85,10 +87,10 @@ def kept_session_paths(store: SessionStore) -> list[Path]:
             "Recover them (`dresscapture sessions recover`), move them out of the store, or "
             "discard them (`dresscapture sessions discard FILE`) to leave them out"
         )
-    kept = [store.root / e.file for e in entries if e.kept]
+    kept = [store.root / e.file for e in entries if e.kept and e.trial_kind != "replay"]
     if not kept:
         raise SessionError(
-            f"{store.root} has no kept sessions to train from; record some "
+            f"{store.root} has no kept demonstrations to train from; record some "
             "(`dresscapture record`) or keep discarded ones (`dresscapture sessions restore`)"
         )
     return kept

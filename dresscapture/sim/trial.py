@@ -25,13 +25,18 @@ from dresscapture.metrics import dressing_effectiveness
 from dresscapture.replay import (
     DEFAULT_SPEED_CAP,
     Replay,
+    ReplayPlan,
     ReplayResult,
     SafetyLimits,
     Workspace,
     plan_replay,
 )
+from dresscapture.replay.recording import run_recorded
 from dresscapture.robots.base import Gripper, Mode, RobotState
 from dresscapture.robots.sim import SimBackend, SimConfig
+from dresscapture.session.keypoints import KeypointSet
+from dresscapture.session.records import Garment, GarmentKind, Subject, TrialInfo
+from dresscapture.session.store import SessionStore
 from dresscapture.sim.expert import (
     Approach,
     DressingExpert,
@@ -102,6 +107,28 @@ class ExpertDemo:
     outcome: Outcome
 
 
+def twin_trial(
+    config: SimConfig, *, operator: str = "", subject_id: str = "twin", notes: str = ""
+) -> TrialInfo:
+    """The session metadata of a trial on the twin: its garment and its subject's arm."""
+    subject, garment = config.subject, config.garment
+    # Variants of the two garments (other friction, sleeve) keep the class of their opening.
+    kind: GarmentKind = "tight" if garment.armscye_circumference < 0.5 else "loose"
+    return TrialInfo(
+        garment=Garment(
+            kind=kind, armscye_circumference=garment.armscye_circumference, name=garment.name
+        ),
+        subject=Subject(
+            id=subject_id,
+            forearm_length=subject.forearm_length,
+            upper_arm_length=subject.upper_arm_length,
+            upper_arm_circumference=subject.arm_circumference,
+        ),
+        operator=operator,
+        notes=notes,
+    )
+
+
 def measure_keypoints(robot: SimBackend, *, seed: int) -> Keypoints:
     """Touch wrist, elbow and shoulder with arm 0 and return what it measured."""
     touch = TouchKeypoints(robot.subject_keypoints(), arm=0, seed=seed)
@@ -162,15 +189,78 @@ class PathTrial:
     outcome : Outcome
     replay : ReplayResult
         What the replay did (``reason`` tells whether a safety check stopped it).
+    session_id : str or None
+        The replay's session, when it was recorded into a store.
     """
 
     keypoints: Keypoints
     outcome: Outcome
     replay: ReplayResult
+    session_id: str | None = None
 
 
 #: ``generate(keypoints) -> (positions (A, n, 3), covariances (A, n, 3, 3) or None)``.
 Generator = Callable[[Keypoints], tuple[FloatArray, FloatArray | None]]
+#: Shown the checked plan before anything follows it; returns False to stop there.
+Confirm = Callable[[ReplayPlan], bool]
+
+
+def replay_on_twin(
+    robot: SimBackend,
+    keypoints: Keypoints,
+    positions: FloatArray,
+    covariances: FloatArray | None,
+    *,
+    arms: tuple[int, ...],
+    speed_cap: float = DEFAULT_SPEED_CAP,
+    store: SessionStore | None = None,
+    trial: TrialInfo | None = None,
+    confirm: Confirm | None = None,
+) -> PathTrial | None:
+    """Execute generated paths on a connected twin whose keypoints were measured, and measure.
+
+    ``arms`` grasp the garment; :func:`dresscapture.replay.plan_replay` checks and times the
+    paths (one per arm, world m) under ``speed_cap`` (m/s); ``confirm`` (if given) sees the plan
+    and may stop there (returns ``None``: nothing followed the path); :class:`Replay` executes it
+    with its guards — recorded as a replay session in ``store`` when given, whose annotation then
+    receives the effectiveness measured after a short settle.
+    """
+    if np.shape(positions)[0] != len(arms):
+        raise BackendError(f"generated {np.shape(positions)[0]} paths for arms {arms}")
+    grasp_garment(robot, arms)
+    robot.set_mode(Mode.HOLD)
+    limits = SafetyLimits(
+        speed_cap=speed_cap, workspace=Workspace.around(np.array(keypoints.as_tuple()))
+    )
+    plan = plan_replay(
+        positions, robot.read_state(), robot.info.arms, limits, arms=arms,
+        covariances=covariances,
+    )  # fmt: skip
+    if confirm is not None and not confirm(plan):
+        return None
+    # The twin may run slower than real time on a busy machine: time out on robot time only.
+    result, session_id = run_recorded(
+        Replay(robot, plan),
+        store,
+        trial or twin_trial(robot.config),
+        keypoints=KeypointSet.from_points(*keypoints.as_tuple(), method="end_effector"),
+        timeout=60.0 + 30.0 * plan.path.duration,
+    )
+    if not result.ok:
+        _log.info("replay ended early (%s): %s", result.reason.value, result.message)
+    robot.run_for(SETTLE)
+    measured = outcome(robot, keypoints)
+    if store is not None and session_id is not None:
+        store.annotate(
+            session_id,
+            effectiveness=measured.effectiveness,
+            effectiveness_source="measured",
+            notes=f"replay on the twin, {'both arms' if len(arms) == 2 else 'arm 0 alone'}, "
+            f"{result.reason.value}",
+        )
+        if measured.fell_off:
+            store.annotate(session_id, outcome="fell_off")
+    return PathTrial(keypoints, measured, result, session_id)
 
 
 def run_path_trial(
@@ -184,27 +274,13 @@ def run_path_trial(
     """One replay on a fresh twin, as in the lab.
 
     Arm 0 touches the keypoints; ``generate`` turns them into one world path per arm of ``arms``;
-    those arms grasp the garment; :func:`dresscapture.replay.plan_replay` checks and times the
-    path under ``speed_cap`` (m/s) and :class:`dresscapture.replay.Replay` executes it with its
-    guards; after a short settle the garment is measured.
+    :func:`replay_on_twin` grasps, plans, executes and measures.
     """
     with SimBackend(config) as robot:
         keypoints = measure_keypoints(robot, seed=seed)
         positions, covariances = generate(keypoints)
-        if np.shape(positions)[0] != len(arms):
-            raise BackendError(f"generated {np.shape(positions)[0]} paths for arms {arms}")
-        grasp_garment(robot, arms)
-        robot.set_mode(Mode.HOLD)
-        limits = SafetyLimits(
-            speed_cap=speed_cap, workspace=Workspace.around(np.array(keypoints.as_tuple()))
+        trial = replay_on_twin(
+            robot, keypoints, positions, covariances, arms=arms, speed_cap=speed_cap
         )
-        plan = plan_replay(
-            positions, robot.read_state(), robot.info.arms, limits, arms=arms,
-            covariances=covariances,
-        )  # fmt: skip
-        # The twin may run slower than real time on a busy machine: time out on robot time only.
-        result = Replay(robot, plan).run(timeout=60.0 + 30.0 * plan.path.duration)
-        if not result.ok:
-            _log.info("replay ended early (%s): %s", result.reason.value, result.message)
-        robot.run_for(SETTLE)
-        return PathTrial(keypoints=keypoints, outcome=outcome(robot, keypoints), replay=result)
+        assert trial is not None  # no confirm step
+        return trial
