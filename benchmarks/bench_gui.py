@@ -13,7 +13,7 @@ Parts, each printed with a ratio against a reference measured in the same proces
 ``recording``
     The record page on the MuJoCo twin: first the live plot alone on its 60 Hz timer, fed by a
     1 kHz thread (the reference), then while the twin records a demonstration (the scripted
-    expert's pull, through the real recording loop into a session file) and renders the 3-D
+    expert's pull, through the app's recording path into a session file) and renders the 3-D
     view. Prints the redraw rates, their ratio, the scene's frame rate and the longest
     GUI-thread block during each.
 ``training``
@@ -176,13 +176,12 @@ def _feed_thread(live: LivePlot, stop: threading.Event) -> threading.Thread:
 
 
 def bench_recording(app: QtWidgets.QApplication, seconds: float) -> None:
+    from dresscapture.capture.twin import Phase
     from dresscapture.robots.sim import SimBackend, SimConfig
-    from dresscapture.sim.expert import DressingExpert, ExpertStyle
-
     from dresscapture.session.keypoints import KeypointSet
     from dresscapture.session.records import Garment, TrialInfo
     from dresscapture.session.store import SessionStore
-    from ui.backends import prepare_demonstration, renderer_for
+    from ui.backends import expert_procedure, prepare_demonstration, renderer_for
     from ui.record_page import RecordPage
 
     monitor = StallMonitor()
@@ -202,21 +201,24 @@ def bench_recording(app: QtWidgets.QApplication, seconds: float) -> None:
     stop.set()
     feeder.join()
 
+    phases: list[str] = []
+    page.link.phase.connect(phases.append)
     with tempfile.TemporaryDirectory() as folder, SimBackend(SimConfig.posture(135.0)) as robot:
         store = SessionStore(folder)
         page.set_context(robot, store)
-        wrist, elbow, shoulder = robot.subject_keypoints()
-        keypoints = KeypointSet.from_points(wrist, elbow, shoulder, "scripted")
-        expert = DressingExpert((wrist, elbow, shoulder), ExpertStyle.sample(0))
+        keypoints = KeypointSet.from_points(*robot.subject_keypoints(), "scripted")
         trial = TrialInfo(garment=Garment(kind="tight", armscye_circumference=0.45))
-        page.link.start(robot, store, trial, expert, keypoints, prepare=prepare_demonstration)
-        deadline = time.perf_counter() + 60
-        while not page.link.recording and time.perf_counter() < deadline:
+        expert = expert_procedure(robot, seed=0, touch=False, on_phase=page.link.report_phase)
+        page.link.start(
+            robot, store, trial, None, keypoints, prepare=prepare_demonstration, procedure=expert
+        )
+        deadline = time.perf_counter() + 120
+        while Phase.DRESS.value not in phases and time.perf_counter() < deadline:
             _pump(app, 0.05)
-        if not page.link.recording:
-            raise SystemExit("the recording did not start")
+        if Phase.DRESS.value not in phases:
+            raise SystemExit(f"the expert did not start dressing (steps seen: {phases})")
         assert renderer_for(robot) is not None
-        _pump(app, 1.0)
+        _pump(app, 0.5)
         before, frames = page.live.redraws, page.scene.frames_shown
         monitor.start()
         _pump(app, seconds)

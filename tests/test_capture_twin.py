@@ -53,3 +53,57 @@ def test_a_whole_twin_demonstration_is_recorded_and_measured(tmp_path, capsys):
     annotation = load_annotation(path)
     assert annotation.effectiveness_source == "measured"
     assert np.isfinite(annotation.effectiveness) and "effectiveness" in out
+
+
+def _twin_recording(tmp_path, keypoints=None):
+    from dresscapture.capture import Recorder
+    from dresscapture.robots.base import Mode
+    from dresscapture.robots.sim import SimBackend, SimConfig
+    from dresscapture.session.records import Garment, TrialInfo
+    from dresscapture.session.store import SessionStore
+
+    robot = SimBackend(SimConfig.posture(135.0, realtime=False, seed=0))
+    robot.connect()
+    robot.set_mode(Mode.GUIDING)
+    trial = TrialInfo(garment=Garment(kind="tight", armscye_circumference=0.45))
+    return robot, Recorder(robot, SessionStore(tmp_path), trial=trial, keypoints=keypoints)
+
+
+def test_reusing_keypoints_needs_keypoints(tmp_path):
+    from dresscapture.capture.twin import record_twin_demonstration
+    from dresscapture.errors import BackendError
+
+    robot, recorder = _twin_recording(tmp_path)
+    try:
+        with recorder, pytest.raises(BackendError, match="no keypoints to reuse"):
+            record_twin_demonstration(robot, recorder, seed=0, touch=False)
+    finally:
+        robot.close()
+
+
+def test_stopping_the_recording_ends_the_procedure_and_keeps_the_samples(tmp_path):
+    import threading
+
+    from dresscapture.capture.twin import Phase, record_twin_demonstration
+
+    robot, recorder = _twin_recording(tmp_path)
+    phases: list[Phase] = []
+
+    def operator_stops() -> None:
+        while recorder.status().samples < 1000:
+            threading.Event().wait(0.01)
+        recorder.stop(EndReason.STOPPED, "stopped by the operator")
+
+    try:
+        recorder.start()
+        stopper = threading.Thread(target=operator_stops)
+        stopper.start()
+        measured = record_twin_demonstration(robot, recorder, seed=0, on_phase=phases.append)
+        stopper.join()
+    finally:
+        robot.close()
+    assert measured is None and phases == [Phase.TOUCH]
+    session = read_session(recorder.path)
+    assert session.summary.ended is EndReason.STOPPED
+    assert len(session.arms[0]) == session.summary.stats.samples >= 1000
+    assert load_annotation(recorder.path).effectiveness is None

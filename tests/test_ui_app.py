@@ -8,10 +8,12 @@ import sys
 import numpy as np
 import pytest
 
-from dresscapture.capture import CaptureConfig, Recorder
+from dresscapture.capture import Recorder
+from dresscapture.capture.twin import Phase, record_twin_demonstration
 from dresscapture.metrics import as_percent
 from dresscapture.robots.base import Mode
 from dresscapture.robots.sim import SimBackend, SimConfig
+from dresscapture.session.annotations import load_annotation
 from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.reader import read_session
 from dresscapture.session.records import Garment, TrialInfo
@@ -19,7 +21,6 @@ from dresscapture.session.store import SessionStore
 from ui.app import make_application
 from ui.backends import BackendChoice
 from ui.main_window import AppConfig, MainWindow
-from ui.twin_expert import TwinExpert
 
 TIGHT = Garment(kind="tight", armscye_circumference=0.45)
 
@@ -33,13 +34,14 @@ def twin_store(tmp_path_factory):
         with SimBackend(SimConfig.posture(psi, realtime=False, seed=seed)) as robot:
             robot.set_mode(Mode.GUIDING)
             keypoints = KeypointSet.from_points(*robot.subject_keypoints(), "scripted")
-            driver = TwinExpert(robot, seed=seed, touch=False)
-            recorder = Recorder(
-                robot, store, trial=TrialInfo(garment=TIGHT), driver=driver, keypoints=keypoints,
-                config=CaptureConfig(),
-            )  # fmt: skip
+            recorder = Recorder(robot, store, trial=TrialInfo(garment=TIGHT), keypoints=keypoints)
+            phases: list[Phase] = []
             with recorder:
-                assert recorder.wait(timeout=300)
+                measured = record_twin_demonstration(
+                    robot, recorder, seed=seed, touch=False, timeout=300, on_phase=phases.append
+                )
+            assert measured is not None and not measured.fell_off
+            assert phases == [Phase.APPROACH, Phase.GRASP, Phase.DRESS, Phase.SETTLE, Phase.MEASURE]
     return store
 
 
@@ -82,6 +84,11 @@ def test_the_whole_loop_on_the_twin(qtbot, twin_store):
     assert keypoints is not None and keypoints.wrist.method == "end_effector"
     assert record.wizard.psi_label.text() == f"ψ = {np.rad2deg(keypoints.psi):.1f}°"
     assert abs(np.rad2deg(keypoints.psi) - 135.0) < 3.0  # touched, not given: a few mm off
+    # The same procedure as `dresscapture record --backend sim`: the twin measured the trial.
+    measured = load_annotation(result.path)
+    assert measured.effectiveness_source == "measured" and np.isfinite(measured.effectiveness)
+    assert record.panel.phase.text().endswith(f"{as_percent(measured.effectiveness)} (measured)")
+    assert result.stats.ended.value == "completed"
     counts = record.live.point_counts()
     assert len(set(counts)) == 1 and 1000 < counts[0] <= record.live.buffer.capacity
     assert counts[0] == min(record.live.buffer.total, record.live.buffer.capacity)

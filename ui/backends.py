@@ -8,19 +8,24 @@ logic of its own.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from dresscapture.sim.render import OrbitCamera
 from numpy.typing import NDArray
 
+from dresscapture.capture import Recorder
 from dresscapture.errors import BackendError
-from dresscapture.robots.base import Backend, Driver, Gripper, Mode
+from dresscapture.robots.base import Backend, Gripper, Mode
+from dresscapture.sim.render import OrbitCamera
+from ui.recording import Procedure
 from ui.scene_view import RendererFactory
 
 BackendKind = Literal["sim", "real", "synthetic"]
+#: Hears the step a scripted demonstration begins (a sentence, e.g. "dressing").
+PhaseReport = Callable[[str], None]
 
 
 @dataclass(frozen=True)
@@ -81,24 +86,45 @@ def has_expert(backend: Backend) -> bool:
     return backend.info.kind in ("synthetic", "sim")
 
 
-def expert_for(backend: Backend, seed: int, touch: bool = True) -> Driver:
-    """The scripted demonstrator of ``backend``: touches the keypoints (unless ``touch`` is
-    False and the recording reuses keypoints measured before), then dresses."""
+def expert_procedure(
+    backend: Backend, seed: int, touch: bool = True, on_phase: PhaseReport | None = None
+) -> Procedure:
+    """The scripted demonstration of ``backend``, run on a started recorder — the same
+    function ``dresscapture record`` runs. The twin's expert touches the keypoints (unless
+    ``touch`` is False and the recording reuses keypoints measured before), grasps the garment
+    and dresses, then the twin measures the dressing effectiveness into the trial's annotation;
+    ``on_phase`` hears each step as it begins. Returns a line for the operator."""
     if backend.info.kind == "synthetic":
         from dresscapture.robots.synthetic_driver import SyntheticDresser
 
-        return SyntheticDresser.for_seed(seed)
-    if backend.info.kind == "sim":
-        from ui.twin_expert import TwinExpert
+        def dress(recorder: Recorder) -> str:
+            recorder.set_driver(SyntheticDresser.for_seed(seed))
+            recorder.wait()
+            return "the scripted demonstration finished"
 
-        return TwinExpert(backend, seed=seed, touch=touch)
+        return dress
+    if backend.info.kind == "sim":
+        from dresscapture.capture.twin import record_twin_demonstration
+
+        def demonstrate(recorder: Recorder) -> str:
+            measured = record_twin_demonstration(
+                backend,  # type: ignore[arg-type]
+                recorder,
+                seed=seed,
+                touch=touch,
+                on_phase=None if on_phase is None else (lambda phase: on_phase(phase.value)),
+            )
+            return "stopped before the demonstration ended" if measured is None else str(measured)
+
+        return demonstrate
     raise BackendError(f"there is no scripted expert for the {backend.info.kind} backend")
 
 
-def prepare_demonstration(backend: Backend, grasp: bool = True) -> None:
+def prepare_demonstration(backend: Backend) -> None:
     """Get the arms ready to be guided, as ``dresscapture record`` does: grippers on the garment
-    (unless the demonstrator grasps it itself, as the twin's expert does), guiding mode."""
-    if grasp:
+    (except on the twin, whose expert and teleoperator grasp it at its grasp points), guiding
+    mode."""
+    if backend.info.kind != "sim":
         for arm in range(len(backend.info.arms)):
             backend.gripper(arm, Gripper.GRASP)
     backend.set_mode(Mode.GUIDING)

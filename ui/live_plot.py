@@ -14,21 +14,14 @@ import pyqtgraph as pg
 from numpy.typing import NDArray
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from ui import style
 from ui.ring_buffer import RingBuffer
+from ui.spherical_plots import PANELS, add_panels, point_counts
 
 FloatArray = NDArray[np.float64]
 
 #: Columns of a pushed sample row: per arm ``r`` (m), ``theta``, ``phi`` (rad), arm 1 then arm 2,
 #: the order of :meth:`dresscapture.geometry.DressingFrame.to_spherical`.
 COLUMNS = ("r1", "theta1", "phi1", "r2", "theta2", "phi2")
-
-# (title, column offset in an arm's triple, unit shown, scale from SI, initial range shown)
-_PANELS = (
-    ("φ  azimuth", 2, "deg", 180.0 / np.pi, (-120.0, 120.0)),
-    ("r  radius", 0, "cm", 100.0, (0.0, 40.0)),
-    ("θ  polar angle", 1, "deg", 180.0 / np.pi, (0.0, 180.0)),
-)
 
 
 class _CountingView(pg.GraphicsLayoutWidget):
@@ -67,35 +60,15 @@ class LivePlot(QtWidgets.QWidget):
         self.buffer = RingBuffer(capacity, len(COLUMNS))
         self._drawn_total = -1
         self.view = _CountingView()
-        self.plots: list[pg.PlotItem] = []
-        self.curves: list[pg.PlotDataItem] = []  # arm 1 φ, arm 2 φ, arm 1 r, ...
-        self._ranges: list[tuple[float, float]] = []
-        for row, (title, _, unit, _, initial) in enumerate(_PANELS):
-            plot = self.view.addPlot(row=row, col=0)
-            plot.setLabel("left", title, units=None)
-            plot.getAxis("left").setLabel(f"{title} ({unit})")
-            plot.getAxis("left").setWidth(64)
-            plot.setMenuEnabled(False)
+        self.plots, self.curves = add_panels(
+            self.view, "time before the newest sample (s)", legend_offset=(-10, 5)
+        )  # curves: arm 1 φ, arm 2 φ, arm 1 r, ...
+        for plot, panel in zip(self.plots, PANELS, strict=True):
             plot.setMouseEnabled(x=False, y=False)
             plot.hideButtons()
-            plot.showGrid(x=True, y=True, alpha=0.25)
-            plot.setDownsampling(auto=True, mode="peak")
-            plot.setClipToView(True)
             plot.disableAutoRange()
-            plot.setYRange(*initial, padding=0.0)
-            if row < len(_PANELS) - 1:
-                plot.getAxis("bottom").setStyle(showValues=False)
-            else:
-                plot.setLabel("bottom", "time before the newest sample (s)")
-            if row > 0:
-                plot.setXLink(self.plots[0])
-            if row == 0:
-                legend = plot.addLegend(offset=(-10, 5), colCount=2)
-                legend.setLabelTextSize("9pt")
-            for arm in range(2):
-                self.curves.append(plot.plot(pen=style.arm_pen(arm), name=style.ARM_NAMES[arm]))
-            self.plots.append(plot)
-            self._ranges.append(initial)
+            plot.setYRange(*panel.initial, padding=0.0)
+        self._ranges: list[tuple[float, float]] = [p.initial for p in PANELS]
         self.set_window(window_s)
 
         layout = QtWidgets.QVBoxLayout(self)
@@ -123,19 +96,15 @@ class LivePlot(QtWidgets.QWidget):
         """Forget every sample and reset the value ranges (a new recording)."""
         self.buffer.clear()
         self._drawn_total = -1
-        for plot, (*_, initial) in zip(self.plots, _PANELS, strict=True):
-            plot.setYRange(*initial, padding=0.0)
-        self._ranges = [p[4] for p in _PANELS]
+        for plot, panel in zip(self.plots, PANELS, strict=True):
+            plot.setYRange(*panel.initial, padding=0.0)
+        self._ranges = [p.initial for p in PANELS]
         for curve in self.curves:
             curve.setData([], [])
 
     def point_counts(self) -> list[int]:
         """Samples currently held by each of the six curves."""
-        counts = []
-        for curve in self.curves:
-            x, _ = curve.getOriginalDataset()
-            counts.append(0 if x is None else len(x))
-        return counts
+        return point_counts(self.curves)
 
     @QtCore.Slot()
     def refresh(self) -> None:
@@ -150,10 +119,10 @@ class LivePlot(QtWidgets.QWidget):
                 curve.setData([], [])
             return
         x = times - times[-1]
-        for row, (_, column, _, scale, _) in enumerate(_PANELS):
+        for row, panel in enumerate(PANELS):
             shown = []
             for arm in range(2):
-                y = values[:, 3 * arm + column] * scale
+                y = values[:, 3 * arm + panel.column] * panel.scale
                 self.curves[2 * row + arm].setData(x, y, skipFiniteCheck=True)
                 shown.append(y)
             self._grow_range(row, np.concatenate(shown))

@@ -20,7 +20,7 @@ from ui import backends
 from ui.keypoint_wizard import KeypointWizard
 from ui.live_plot import LivePlot
 from ui.record_panel import GARMENTS, KEYS, RecordPanel
-from ui.recording import RecordingLink
+from ui.recording import Procedure, RecordingLink
 from ui.scene_view import SceneView
 from ui.tasks import describe_error
 from ui.teleop import Teleop
@@ -67,6 +67,7 @@ class RecordPage(QtWidgets.QWidget):
         self.link.keypoints_changed.connect(self._on_keypoints)
         self.link.ended.connect(self._on_ended)
         self.link.failed.connect(self.failed)
+        self.link.phase.connect(self.panel.show_phase)
         self.scene.failed.connect(self.failed)
         self.scene.view_drag.connect(self._on_view_drag)
 
@@ -139,15 +140,22 @@ class RecordPage(QtWidgets.QWidget):
             kind=kind,  # type: ignore[arg-type]
         )
 
-    def _driver(self, backend: Backend, reuse: bool) -> Driver | None:
+    def _demonstrator(
+        self, backend: Backend, reuse: bool
+    ) -> tuple[Driver | None, Procedure | None]:
+        """What drives the arms: teleoperation (a driver), the scripted expert (a procedure,
+        the one ``dresscapture record`` runs), or the operator's hands (neither)."""
         kind = self.panel.driver_kind
         self.teleop = None
         if kind == "expert":
-            return backends.expert_for(backend, seed=self._trial_seed, touch=not reuse)
+            procedure = backends.expert_procedure(
+                backend, seed=self._trial_seed, touch=not reuse, on_phase=self.link.report_phase
+            )
+            return None, procedure
         if kind == "teleop":
             self.teleop = Teleop()
-            return self.teleop
-        return None
+            return self.teleop, None
+        return None, None
 
     @QtCore.Slot()
     def start(self) -> None:
@@ -161,7 +169,8 @@ class RecordPage(QtWidgets.QWidget):
             self.keypoints = None
             self.wizard.restart()
         try:
-            driver = self._driver(backend, reuse)
+            driver, procedure = self._demonstrator(backend, reuse)
+            self.panel.show_phase("")
             self.link.start(
                 backend,
                 store,
@@ -169,6 +178,7 @@ class RecordPage(QtWidgets.QWidget):
                 driver,
                 keypoints,
                 prepare=backends.prepare_demonstration,
+                procedure=procedure,
             )
         except Exception as error:
             self.failed.emit(f"Could not start recording: {describe_error(error)}")

@@ -60,6 +60,8 @@ class RecordPanel(QtWidgets.QGroupBox):
         self.samples = QtWidgets.QLabel("—")
         self.dropped = QtWidgets.QLabel("—")
         self.session = QtWidgets.QLabel("—")
+        self.phase = QtWidgets.QLabel("—")
+        self.phase.setWordWrap(True)
         self.session.setTextInteractionFlags(QtCore.Qt.TextInteractionFlag.TextSelectableByMouse)
         self.help = QtWidgets.QLabel(teleop.HELP)
         self.help.setWordWrap(True)
@@ -90,6 +92,7 @@ class RecordPanel(QtWidgets.QGroupBox):
         counters.addRow("samples written", self.samples)
         counters.addRow("dropped · max gap", self.dropped)
         counters.addRow("session", self.session)
+        counters.addRow("expert", self.phase)
         layout = QtWidgets.QVBoxLayout(self)
         layout.addLayout(form)
         layout.addLayout(buttons)
@@ -149,6 +152,10 @@ class RecordPanel(QtWidgets.QGroupBox):
         self.elapsed.setText(f"{status.elapsed:.1f} s")
         self.samples.setText(f"{status.written} / {status.samples}")
         self.dropped.setText(f"{status.dropped} · {status.max_gap * 1000:.1f} ms")
+
+    def show_phase(self, phase: str) -> None:
+        """The scripted expert's current step, or how its demonstration ended."""
+        self.phase.setText(phase or "—")
 
     def handle_key(self, event: QtGui.QKeyEvent) -> bool:
         """Trigger the button of a record key; True if it was one (and the button enabled)."""

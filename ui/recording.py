@@ -24,9 +24,12 @@ from dresscapture.session.live import CaptureState, CaptureStatus, LiveUpdate
 from dresscapture.session.records import EndReason, EventKind, TrialInfo
 from dresscapture.session.store import SessionStore
 from ui.ring_buffer import RingBuffer
-from ui.tasks import Report, Task
+from ui.tasks import Report, Task, describe_error
 
 _log = logging.getLogger(__name__)
+
+#: A scripted demonstration run on a started recorder; returns a line for the operator.
+Procedure = Callable[[Recorder], str]
 
 #: Observer updates per second: one per display frame.
 LIVE_RATE_HZ = 60.0
@@ -40,6 +43,7 @@ class RecordingLink(QtCore.QObject):
     keypoints_changed = QtCore.Signal(object)  # KeypointSet | None
     ended = QtCore.Signal(object)  # RecordingResult
     failed = QtCore.Signal(str)
+    phase = QtCore.Signal(str)  # the step a scripted demonstration begins, or its final line
 
     def __init__(self, plot_buffer: RingBuffer | None = None, parent: QtCore.QObject | None = None):
         super().__init__(parent)
@@ -49,6 +53,8 @@ class RecordingLink(QtCore.QObject):
         self._starting: Task | None = None
         self._ended_seen = False
         self._driven = False
+        self._procedure: Procedure | None = None
+        self._demonstration: Task | None = None
         self._last_keypoints: KeypointSet | None = None
         self.last_result: RecordingResult | None = None
 
@@ -68,9 +74,14 @@ class RecordingLink(QtCore.QObject):
         driver: Driver | None = None,
         keypoints: KeypointSet | None = None,
         prepare: Callable[[Backend], None] | None = None,
+        procedure: Procedure | None = None,
     ) -> None:
-        """Start a recording off the GUI thread: ``prepare(backend)`` (e.g. grasp the garment,
-        switch to guiding), then the recorder. :attr:`started` or :attr:`failed` follows."""
+        """Start a recording off the GUI thread: ``prepare(backend)`` (e.g. switch to guiding),
+        then the recorder. :attr:`started` or :attr:`failed` follows.
+
+        The arms are driven by ``driver`` (teleoperation), or by ``procedure`` — a scripted
+        demonstration (:func:`ui.backends.expert_procedure`) run in a worker thread once the
+        recorder runs; the recording is completed when it returns."""
         if self._recorder is not None or self._starting is not None:
             raise RuntimeError("a recording is already running; stop it first")
         config = CaptureConfig(live_rate_hz=LIVE_RATE_HZ)
@@ -89,6 +100,7 @@ class RecordingLink(QtCore.QObject):
             self._buffer.clear()
         self._ended_seen = False
         self._driven = driver is not None
+        self._procedure = procedure
         self._last_keypoints = keypoints
         task = Task("start recording", work, self)
         task.done.connect(self._on_started)
@@ -106,6 +118,38 @@ class RecordingLink(QtCore.QObject):
         self.started.emit(recorder.session_id)
         if recorder.keypoints is not None:
             self.keypoints_changed.emit(recorder.keypoints)
+        if self._procedure is not None:
+            self._run_procedure(recorder, self._procedure)
+
+    def _run_procedure(self, recorder: Recorder, procedure: Procedure) -> None:
+        def work(report: Report, cancel: threading.Event) -> str:
+            try:
+                return procedure(recorder)
+            except Exception as error:  # say why in the recording itself, then the window
+                recorder.mark(EventKind.NOTE, describe_error(error))
+                raise
+
+        task = Task("demonstration", work, self)
+        task.done.connect(self._on_procedure_done)
+        task.failed.connect(self._on_procedure_failed)
+        self._demonstration = task
+        task.start()
+
+    def _on_procedure_done(self, note: str) -> None:
+        self._demonstration = None
+        self.phase.emit(note)
+        self.stop(EndReason.COMPLETED, note)
+
+    def _on_procedure_failed(self, message: str) -> None:
+        self._demonstration = None
+        self.phase.emit("stopped")
+        self.stop(EndReason.STOPPED, message)
+        self.failed.emit(f"The demonstration stopped: {message}")
+
+    def report_phase(self, phase: str) -> None:
+        """Thread-safe: forward a scripted demonstration's step to :attr:`phase`."""
+        with contextlib.suppress(RuntimeError):  # the window is gone
+            self.phase.emit(phase)
 
     def _on_start_failed(self, message: str) -> None:
         self._starting = None
@@ -186,7 +230,15 @@ class RecordingLink(QtCore.QObject):
         task.start()
 
     def stop_now(self, timeout_s: float = 10.0) -> RecordingResult | None:
-        """Stop and wait (closing the window): every recorded sample reaches the file."""
+        """Stop and wait (closing the window): every recorded sample reaches the file, and a
+        scripted demonstration has let go of the backend."""
+        try:
+            return self._stop_and_wait(timeout_s)
+        finally:
+            if self._demonstration is not None:  # it ends with the recording
+                self._demonstration.wait(timeout_s)
+
+    def _stop_and_wait(self, timeout_s: float) -> RecordingResult | None:
         if self._starting is not None:
             self._starting.wait(timeout_s)
             recorder = self._starting_result()

@@ -15,15 +15,9 @@ from numpy.typing import NDArray
 from PySide6 import QtCore, QtWidgets
 
 from ui import style
+from ui.spherical_plots import PANELS, add_panels, point_counts
 
 FloatArray = NDArray[np.float64]
-
-# (label, column of (r, theta, phi), scale from SI, unit)
-_PANELS = (
-    ("φ azimuth", 2, 180.0 / np.pi, "deg"),
-    ("r radius", 0, 100.0, "cm"),
-    ("θ polar angle", 1, 180.0 / np.pi, "deg"),
-)
 
 
 class SessionCurves(QtWidgets.QWidget):
@@ -34,30 +28,15 @@ class SessionCurves(QtWidgets.QWidget):
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.view = pg.GraphicsLayoutWidget()
-        self.plots: list[pg.PlotItem] = []
-        self.curves: list[pg.PlotDataItem] = []
+        self.plots, self.curves = add_panels(
+            self.view, "time since the start of the recording (s)", legend_offset=(-10, -10)
+        )
         self.cursors: list[pg.InfiniteLine] = []
-        for row, (label, _, _, unit) in enumerate(_PANELS):
-            plot = self.view.addPlot(row=row, col=0)
-            plot.setLabel("left", f"{label} ({unit})")
-            plot.getAxis("left").setWidth(64)
-            plot.showGrid(x=True, y=True, alpha=0.25)
-            plot.setDownsampling(auto=True, mode="peak")
-            plot.setClipToView(True)
-            plot.setMenuEnabled(False)
-            if row > 0:
-                plot.setXLink(self.plots[0])
-            if row == len(_PANELS) - 1:
-                plot.setLabel("bottom", "time since the start of the recording (s)")
-            if row == 0:
-                plot.addLegend(offset=(-10, -10), colCount=2)
-            for arm in range(2):
-                self.curves.append(plot.plot(pen=style.arm_pen(arm), name=style.ARM_NAMES[arm]))
+        for plot in self.plots:
             cursor = pg.InfiniteLine(0.0, angle=90, movable=True, pen=pg.mkPen("#c62828", width=2))
             cursor.sigPositionChanged.connect(self._cursor_dragged)
             plot.addItem(cursor)
             self.cursors.append(cursor)
-            self.plots.append(plot)
         self.readout = QtWidgets.QLabel("—")
         self.readout.setObjectName("hint")
         self.play_button = QtWidgets.QPushButton("▶ Play")
@@ -128,10 +107,10 @@ class SessionCurves(QtWidgets.QWidget):
         self.play_button.setChecked(False)
         self._times = np.asarray(times, dtype=np.float64)
         self._values = np.asarray(spherical, dtype=np.float64)
-        for row, (_, column, scale, _) in enumerate(_PANELS):
+        for row, panel in enumerate(PANELS):
             for arm in range(2):
                 self.curves[2 * row + arm].setData(
-                    self._times, self._values[:, arm, column] * scale
+                    self._times, self._values[:, arm, panel.column] * panel.scale
                 )
         for plot in self.plots:
             plot.enableAutoRange()
@@ -139,11 +118,7 @@ class SessionCurves(QtWidgets.QWidget):
 
     def point_counts(self) -> list[int]:
         """Samples held by each of the six curves."""
-        counts = []
-        for curve in self.curves:
-            x, _ = curve.getOriginalDataset()
-            counts.append(0 if x is None else len(x))
-        return counts
+        return point_counts(self.curves)
 
     def set_cursor(self, t: float) -> None:
         """Move the cursor to time ``t`` (s), clipped to the recording."""

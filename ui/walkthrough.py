@@ -23,13 +23,20 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
 from PySide6 import QtWidgets
 
+from dresscapture.capture.twin import Phase
 from ui.app import install_exception_hook, make_application
 from ui.backends import BackendChoice
+from ui.live_plot import COLUMNS
 from ui.main_window import AppConfig, MainWindow
 
 _log = logging.getLogger(__name__)
+
+#: Arm 1's φ once the expert's pull has passed the elbow, rad (it runs from the wrist side,
+#: φ > 0, to the shoulder side).
+PAST_THE_ELBOW = -0.3
 
 
 class Driver:
@@ -68,7 +75,8 @@ class Driver:
         self.pump(1.0)
 
     def record_expert(self, shot: str | None = None) -> None:
-        """Record one expert demonstration; grab the record view halfway through the pull."""
+        """Record one expert demonstration; grab the record view once the pull is past the
+        elbow (what the window shows: the expert's step and arm 1's φ in the live plot)."""
         window = self.window
         record = window.record
         window.tabs.setCurrentWidget(record)
@@ -78,20 +86,14 @@ class Driver:
         self.until(lambda: record.link.recording, 60, "the recording to start")
         if shot:
 
-            def halfway() -> bool:
-                driver = getattr(record.link.recorder, "_driver", None)
-                expert = getattr(driver, "_expert", None)
-                if expert is None or getattr(driver, "phase", "") != "dress":
+            def past_the_elbow() -> bool:
+                if record.panel.phase.text() != Phase.DRESS.value:
                     return False
-                latest = window.backend.read_state() if window.backend else None
-                start = getattr(expert, "_t0", None)
-                return (
-                    latest is not None
-                    and start is not None
-                    and (latest.time - start > 0.55 * expert.duration)
-                )
+                _, values = record.live.buffer.snapshot()
+                phi = values[:, COLUMNS.index("phi1")] if len(values) else values
+                return bool(len(phi) and np.isfinite(phi[-1]) and phi[-1] < PAST_THE_ELBOW)
 
-            self.until(halfway, 600, "the expert's pull")
+            self.until(past_the_elbow, 600, "the expert's pull")
             self.shot(shot)
         self.until(
             lambda: record.link.last_result is not None and not record.link.recording,
