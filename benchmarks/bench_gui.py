@@ -18,7 +18,8 @@ Parts, each printed with a ratio against a reference measured in the same proces
     GUI-thread block during each.
 ``training``
     The longest GUI-thread block while the training panel retrains on the synthetic
-    demonstrations (the policy's default worker processes), against the same page idle.
+    demonstrations (the policy's default worker processes, started beforehand as the app does
+    at start) and draws the result, against the same page idle.
 """
 
 from __future__ import annotations
@@ -243,14 +244,19 @@ def bench_recording(app: QtWidgets.QApplication, seconds: float) -> None:
 
 
 def bench_training(app: QtWidgets.QApplication, seconds: float) -> None:
+    from dresscapture.learning.sweep import default_workers
     from dresscapture.policy import BimanualPolicy
     from dresscapture.synthetic import synthetic_demonstrations
+    from ui.policy_files import prepare_training
     from ui.training_panel import TrainingOutcome, TrainingPanel
 
     demos = synthetic_demonstrations(seed=0)
+    prepare_training()  # as the app does when it starts (MainWindow.start)
 
     def train(progress, cancel, held_out):  # type: ignore[no-untyped-def]
-        policy = BimanualPolicy.train(demos, held_out=held_out, progress=progress, cancel=cancel)
+        policy = BimanualPolicy.train(
+            demos, held_out=held_out, progress=progress, cancel=cancel, workers=default_workers()
+        )  # as the app's trainer does (ui.policy_files)
         return TrainingOutcome(policy, demos)
 
     panel = TrainingPanel(train)

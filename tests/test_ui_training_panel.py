@@ -12,6 +12,7 @@ from dresscapture.errors import LearningError
 from dresscapture.policy import BimanualPolicy
 from dresscapture.synthetic import synthetic_demonstrations
 from ui import style
+from ui.plot_data import mean_band_panels
 from ui.training_panel import TrainingOutcome, TrainingPanel
 
 DEMOS = synthetic_demonstrations((121.0, 130.0, 139.0, 148.0), seed=3)
@@ -67,7 +68,12 @@ def test_retrain_shows_bic_per_k_chosen_k_and_gmr_results(qtbot, panel):
 
     # Mean ±2σ: five panels (r1, θ1, φ2, r2, θ2), each with every demonstration behind it.
     assert len(panel.bands.mean_curves) == 5
-    assert all(len(demos) == len(DEMOS) for demos in panel.bands.demo_curves)
+    assert panel.bands.demo_counts == [len(DEMOS)] * 5
+    psi = np.deg2rad(panel.psi_slider.value() / 10)
+    shown = mean_band_panels(policy, DEMOS, psi)
+    for curve, expected in zip(panel.bands.demo_curves, shown, strict=True):
+        x, _ = curve.getData()
+        assert len(x) == sum(len(dx) for dx, _ in expected.demos)  # every demo point drawn
     psi = np.deg2rad(panel.psi_slider.value() / 10)
     x, r1 = panel.bands.mean_curves[0].getData()
     mean, _ = policy.gmrs["gmm1"].predict(np.column_stack([np.full(x.size, psi), np.deg2rad(x)]))

@@ -77,7 +77,7 @@ class LivePlot(QtWidgets.QWidget):
 
         self._timer = QtCore.QTimer(self)
         self._timer.setTimerType(QtCore.Qt.TimerType.PreciseTimer)
-        self._timer.setInterval(max(1, round(1000.0 / refresh_hz)))
+        self._timer.setInterval(max(1, int(1000.0 / refresh_hz)))  # 16 ms: not below 60 Hz
         self._timer.timeout.connect(self.refresh)
         self._timer.start()
 
@@ -123,7 +123,9 @@ class LivePlot(QtWidgets.QWidget):
             shown = []
             for arm in range(2):
                 y = values[:, 3 * arm + panel.column] * panel.scale
-                self.curves[2 * row + arm].setData(x, y, skipFiniteCheck=True)
+                self.curves[2 * row + arm].setData(
+                    x, y, skipFiniteCheck=True, connect=panel.connect(y)
+                )
                 shown.append(y)
             self._grow_range(row, np.concatenate(shown))
 

@@ -111,12 +111,10 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _warm_up_training(self) -> None:
         """Start the training worker processes now, so the first retrain does not wait for
-        them (the core's :func:`~dresscapture.learning.sweep.warm_up`)."""
+        them (:func:`ui.policy_files.prepare_training`)."""
 
         def work(report: Report, cancel: threading.Event) -> None:
-            from dresscapture.learning.sweep import warm_up
-
-            warm_up()
+            policy_files.prepare_training()
 
         task = Task("warm up training", work, self)
         task.failed.connect(lambda m: _log.warning("training workers did not start early: %s", m))
@@ -207,7 +205,11 @@ class MainWindow(QtWidgets.QMainWindow):
         self.statusBar().clearMessage()
         self.status.set_backend(backend.info, connected=backend.connected)
         self.record.set_context(backend, self.store)
-        self.replay.scene.set_renderer(backends.renderer_for(backend))
+        self.replay.scene.set_renderer(
+            backends.renderer_for(backend), backends.no_view_reason(backend)
+        )
+        if self.config.backend.kind == "sim":
+            self.replay.show_twin_psi(self.config.backend.psi_deg)
         self._update_runner()
         self.backend_ready.emit(backend)
 
@@ -232,10 +234,10 @@ class MainWindow(QtWidgets.QMainWindow):
         if event.type() in (QtCore.QEvent.Type.KeyPress, QtCore.QEvent.Type.KeyRelease):
             if not self.isActiveWindow() or not isinstance(event, QtGui.QKeyEvent):
                 return False
+            if self.replay.running and self.replay.handle_key(event):
+                return True  # Space / Esc stop a moving replay from any page
             page = self.tabs.currentWidget()
             if page is self.record and self.record.handle_key(event):
-                return True
-            if page is self.replay and self.replay.handle_key(event):
                 return True
         elif event.type() == QtCore.QEvent.Type.ApplicationDeactivate and self.record.teleop:
             self.record.teleop.release_all()
@@ -265,7 +267,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def _close_backend(self) -> None:
         self.replay.stop() if self.replay.running else None
         self.replay.wait(30.0)
-        self.replay.scene.set_renderer(None)
+        self.replay.scene.set_renderer(None, backends.no_view_reason(None))
         self.record.set_context(None, self.store)
         if self.backend is not None:
             backend, self.backend = self.backend, None

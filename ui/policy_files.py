@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from dresscapture.errors import SessionError
+from dresscapture.learning.sweep import default_workers, warm_up
 from dresscapture.policy import BimanualPolicy, Demonstration
 from dresscapture.session.reader import read_session
 from dresscapture.session.store import SessionStore
@@ -63,10 +64,23 @@ def load_active(store: SessionStore) -> TrainingOutcome | None:
     return TrainingOutcome(policy, demonstrations_of(store, names), path)
 
 
+def prepare_training() -> None:
+    """Everything the first retrain would otherwise do first, now (the window runs it in the
+    background at start-up): load the smoothing library and start the fit workers. Loading
+    extension modules holds the interpreter lock, which would stall the window mid-training."""
+    import statsmodels.nonparametric.smoothers_lowess  # noqa: F401 - loaded for its side effect
+
+    warm_up(default_workers())
+
+
 def trainer(
     store: SessionStore, seed: int = 0
 ) -> Callable[[Callable[[str, float], None], threading.Event, bool], TrainingOutcome]:
-    """The training panel's function: ``dresscapture train`` on the store, into a new file."""
+    """The training panel's function: ``dresscapture train`` on the store, into a new file.
+
+    The GMM fits run in the sweep's worker processes (the window starts them at start-up), not
+    in the app's process: a fit holds the interpreter lock for tens of milliseconds at a time,
+    which would stall the window."""
 
     def train(
         progress: Callable[[str, float], None], cancel: threading.Event, held_out: bool
@@ -81,6 +95,7 @@ def trainer(
             progress=progress,
             cancel=cancel,
             held_out=held_out,
+            workers=default_workers(),  # the fits in worker processes, started at app start
         )
         policy: BimanualPolicy = run.policy
         return TrainingOutcome(policy, demonstrations_of(store, run.sessions), run.output)

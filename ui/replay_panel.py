@@ -14,71 +14,12 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from dresscapture.metrics import as_percent
-from dresscapture.policy import Demonstration, GeneratedPath
+from ui.band_plots import MeanBandPlots
+from ui.plot_data import DEG, preview_panels
 from ui.replay_runner import ReplayPreview, ReplayRunner, ReplayTrial
 from ui.scene_view import SceneView
+from ui.session_table import EFFECTIVENESS_HELP
 from ui.tasks import Report, Task, describe_error
-from ui.training_plots import CurvePanel, MeanBandPlots
-
-DEG = 180.0 / np.pi
-
-
-def preview_panels(
-    path: GeneratedPath, demos: list[Demonstration], measured: np.ndarray | None = None
-) -> list[CurvePanel]:
-    """r / θ over φ of each arm and the φ coupling: the generated path (±2σ) over the demos.
-
-    ``measured`` is the executed path in the posture's frame, shape (A, K, 3) (r, θ, φ).
-    """
-    series = [
-        np.stack([d.frame.to_spherical(a[:: max(1, len(a) // 400)]) for a in (d.arm1, d.arm2)])
-        for d in demos
-    ]
-    panels = []
-    std = np.sqrt(np.diagonal(path.spherical_covariances, axis1=2, axis2=3))  # (A, n, 3)
-    for arm in range(path.n_arms):
-        i = arm + 1
-        phi = path.spherical[arm, :, 2] * DEG
-        for column, name, unit, scale in ((0, "r", "cm", 100.0), (1, "θ", "deg", DEG)):
-            demo = [(s[arm, :, 2] * DEG, s[arm, :, column] * scale) for s in series]
-            shown = None
-            if measured is not None and arm < measured.shape[0]:
-                shown = (measured[arm, :, 2] * DEG, measured[arm, :, column] * scale)
-            panels.append(
-                CurvePanel(
-                    f"{name}{i} over φ{i}",
-                    f"φ{i} (deg)",
-                    f"{name}{i} ({unit})",
-                    demo,
-                    phi,
-                    path.spherical[arm, :, column] * scale,
-                    std[arm, :, column] * scale,
-                    arm,
-                    shown,
-                    "generated ±2σ",
-                )
-            )
-    if path.n_arms == 2:
-        demo = [(s[0, :, 2] * DEG, s[1, :, 2] * DEG) for s in series]
-        shown = None
-        if measured is not None and measured.shape[0] == 2:
-            shown = (measured[0, :, 2] * DEG, measured[1, :, 2] * DEG)
-        panels.insert(
-            2,
-            CurvePanel(
-                "φ2 over φ1 (arm coupling)",
-                "φ1 (deg)",
-                "φ2 (deg)",
-                demo,
-                path.spherical[0, :, 2] * DEG,
-                path.spherical[1, :, 2] * DEG,
-                std[1, :, 2] * DEG,
-                1,
-                shown,
-                "generated ±2σ",
-            ),
-        )
-    return panels
 
 
 class ReplayPanel(QtWidgets.QWidget):
@@ -131,6 +72,7 @@ class ReplayPanel(QtWidgets.QWidget):
         self.state = QtWidgets.QLabel("idle")
         self.effectiveness = QtWidgets.QLabel("—")
         self.effectiveness.setObjectName("bigValue")
+        self.effectiveness.setToolTip(EFFECTIVENESS_HELP)
         self.result_text = QtWidgets.QLabel("")
         self.result_text.setWordWrap(True)
 
@@ -191,11 +133,15 @@ class ReplayPanel(QtWidgets.QWidget):
     def set_runner(self, runner: ReplayRunner | None) -> None:
         self.runner = runner
         self.preview = None
-        self.plots.clear()
+        self.plots.clear_panels()
         self.from_slider.setEnabled(runner is not None and runner.can_set_posture)
         self.apply_psi.setEnabled(self.from_slider.isEnabled())
         self.psi.setEnabled(self.from_slider.isEnabled())
         self._update()
+
+    def show_twin_psi(self, psi_deg: float) -> None:
+        """Put the ψ slider where the twin's subject is now (e.g. ``dresscapture gui --psi``)."""
+        self.psi.setValue(round(10 * psi_deg))
 
     def _update(self) -> None:
         ready = self.runner is not None and self.runner.ready

@@ -18,11 +18,20 @@ from numpy.typing import NDArray
 from PySide6 import QtCore, QtWidgets
 
 from dresscapture.policy import BimanualPolicy, Demonstration
+from ui.band_plots import MeanBandPlots
+from ui.plot_data import (
+    DEG,
+    GMM_TITLES,
+    HEAT_MAPS,
+    MEAN_BAND_PANELS,
+    bic_sweeps,
+    heat_maps,
+    mean_band_panels,
+)
 from ui.tasks import Report, Task
-from ui.training_plots import BicPlots, BicSweep, CurvePanel, HeatMap, HeatMaps, MeanBandPlots
+from ui.training_plots import BicPlots, HeatMaps
 
 FloatArray = NDArray[np.float64]
-DEG = 180.0 / np.pi
 
 
 @dataclass(frozen=True)
@@ -39,117 +48,8 @@ TrainFunction = Callable[[Callable[[str, float], None], threading.Event, bool], 
 """``train(progress, cancel, held_out)``: ``progress(message, fraction)`` as the policy reports
 it; ``held_out`` asks for the leave-one-demonstration-out error per K as well."""
 
-_GMM_TITLES = {
-    "gmm1": "GMM1 (ψ, φ1) → (r1, θ1)",
-    "gmm2": "GMM2 (ψ, φ2) → (r2, θ2)",
-    "gmm3": "GMM3 (ψ, φ1) → φ2",
-}
-
-
-def bic_sweeps(policy: BimanualPolicy) -> list[BicSweep]:
-    """The policy's training report as one :class:`BicSweep` per GMM (held-out error in mm)."""
-    sweeps = []
-    for model in policy.report.models:
-        held = None if model.held_out is None else {k: 1e3 * v for k, v in model.held_out.items()}
-        sweeps.append(
-            BicSweep(_GMM_TITLES.get(model.name, model.name), model.bic, model.chosen_k, held)
-        )
-    return sweeps
-
-
-def _demo_series(demo: Demonstration, max_points: int = 400) -> FloatArray:
-    """``(2, M, 3)`` r, θ, φ of both arms in the demo's frame, thinned to ``max_points``."""
-    step = max(1, demo.arm1.shape[0] // max_points)
-    return np.stack([demo.frame.to_spherical(arm[::step]) for arm in (demo.arm1, demo.arm2)])
-
-
-def mean_band_panels(
-    policy: BimanualPolicy, demos: Sequence[Demonstration], psi: float, n: int = 181
-) -> list[CurvePanel]:
-    """Mean ±2σ of the three GMRs at elbow angle ``psi`` (rad), with every demonstration."""
-    series = [_demo_series(d) for d in demos]
-    phi = np.linspace(np.pi / 2, -np.pi / 2, n)
-    query = np.column_stack([np.full(n, psi), phi])
-    gmrs = policy.gmrs
-    m1, c1 = gmrs["gmm1"].predict(query)
-    m2, c2 = gmrs["gmm2"].predict(query)
-    m3, c3 = gmrs["gmm3"].predict(query)
-    s1, s2, s3 = (np.sqrt(np.diagonal(c, axis1=1, axis2=2)) for c in (c1, c2, c3))
-    x = phi * DEG
-    panels = []
-    for arm, mean, std in ((0, m1, s1), (1, m2, s2)):
-        i = arm + 1
-        demo_r = [(s[arm, :, 2] * DEG, s[arm, :, 0] * 100) for s in series]
-        demo_t = [(s[arm, :, 2] * DEG, s[arm, :, 1] * DEG) for s in series]
-        panels.append(
-            CurvePanel(
-                f"r{i} over φ{i}",
-                f"φ{i} (deg)",
-                f"r{i} (cm)",
-                demo_r,
-                x,
-                mean[:, 0] * 100,
-                std[:, 0] * 100,
-                arm,
-            )
-        )
-        panels.append(
-            CurvePanel(
-                f"θ{i} over φ{i}",
-                f"φ{i} (deg)",
-                f"θ{i} (deg)",
-                demo_t,
-                x,
-                mean[:, 1] * DEG,
-                std[:, 1] * DEG,
-                arm,
-            )
-        )
-    demo_p = [(s[0, :, 2] * DEG, s[1, :, 2] * DEG) for s in series]
-    panels.insert(
-        2,
-        CurvePanel(
-            "φ2 over φ1 (arm coupling)",
-            "φ1 (deg)",
-            "φ2 (deg)",
-            demo_p,
-            x,
-            m3[:, 0] * DEG,
-            s3[:, 0] * DEG,
-            1,
-        ),
-    )
-    return panels
-
-
-def heat_maps(policy: BimanualPolicy, n_phi: int = 91, n_psi: int = 41) -> list[HeatMap]:
-    """r and θ of both arms over a (φ, ψ) grid covering the trained ψ range ±5°."""
-    lo, hi = policy.psi_range
-    margin = np.deg2rad(5.0)
-    psi = np.linspace(lo - margin, hi + margin, n_psi)
-    phi = np.linspace(-np.pi / 2, np.pi / 2, n_phi)
-    grid_psi, grid_phi = np.meshgrid(psi, phi, indexing="ij")
-    query = np.column_stack([grid_psi.ravel(), grid_phi.ravel()])
-    maps = []
-    trained = (lo * DEG, hi * DEG)
-    for i, name in ((1, "gmm1"), (2, "gmm2")):
-        mean, _ = policy.gmrs[name].predict(query)
-        r = mean[:, 0].reshape(n_psi, n_phi) * 100
-        theta = mean[:, 1].reshape(n_psi, n_phi) * DEG
-        axis = f"φ{i} (deg)"
-        for title, unit, values in ((f"r{i}", "cm", r), (f"θ{i}", "deg", theta)):
-            maps.append(
-                HeatMap(
-                    f"{title}(φ{i}, ψ) — dashed: trained ψ range",
-                    unit,
-                    phi * DEG,
-                    psi * DEG,
-                    values,
-                    trained,
-                    axis,
-                )
-            )
-    return maps
+#: Pause between drawing one group of result plots and the next, ms (lets the first paint).
+_STEP_MS = 15
 
 
 class TrainingPanel(QtWidgets.QWidget):
@@ -166,6 +66,7 @@ class TrainingPanel(QtWidgets.QWidget):
         self._task: Task | None = None
         self._busy = False
         self.outcome: TrainingOutcome | None = None
+        self._shown = 0  # results drawn so far (a newer one stops an older one being drawn)
 
         self.train_button = QtWidgets.QPushButton("Retrain from kept sessions")
         self.train_button.setObjectName("primaryButton")
@@ -193,9 +94,10 @@ class TrainingPanel(QtWidgets.QWidget):
         self.psi_slider.valueChanged.connect(self._psi_moved)
         self.psi_label = QtWidgets.QLabel("ψ —")
 
-        self.bic = BicPlots()
-        self.bands = MeanBandPlots()
-        self.maps = HeatMaps()
+        # Built before any result, so that drawing one only updates data.
+        self.bic = BicPlots(columns=len(GMM_TITLES))
+        self.bands = MeanBandPlots(n_panels=MEAN_BAND_PANELS, psi_plot=True)
+        self.maps = HeatMaps(n_maps=HEAT_MAPS)
         results = QtWidgets.QTabWidget()
         bands_page = QtWidgets.QWidget()
         bands_layout = QtWidgets.QVBoxLayout(bands_page)
@@ -282,8 +184,7 @@ class TrainingPanel(QtWidgets.QWidget):
     def _on_done(self, outcome: TrainingOutcome) -> None:
         self.progress.setValue(1000)
         self._end_task("trained")
-        self.show_outcome(outcome)
-        self.policy_changed.emit(outcome)
+        self.show_outcome(outcome, then=lambda: self.policy_changed.emit(outcome))
 
     @QtCore.Slot(str)
     def _on_failed(self, message: str) -> None:
@@ -296,20 +197,43 @@ class TrainingPanel(QtWidgets.QWidget):
         self.progress.setValue(0)
         self._end_task("cancelled — the previous policy is still active")
 
-    def show_outcome(self, outcome: TrainingOutcome) -> None:
-        """Draw a policy and the demonstrations it was trained on."""
+    def show_outcome(
+        self, outcome: TrainingOutcome, then: Callable[[], None] | None = None
+    ) -> None:
+        """Draw a policy and the demonstrations it was trained on, then call ``then``.
+
+        One group of plots per turn of the event loop (BIC, mean ±2σ, heat maps), each painted
+        before the next is filled, so that no single step holds the GUI thread for long."""
         self.outcome = outcome
+        self._shown += 1
+        shown = self._shown
         policy = outcome.policy
         report = policy.report
-        self.bic.show_sweeps(bic_sweeps(policy))
-        self.maps.show_maps(heat_maps(policy))
         lo, hi = (round(v * DEG * 10) for v in policy.psi_range)
-        self.psi_slider.blockSignals(True)
-        self.psi_slider.setRange(lo, hi)
-        self.psi_slider.setValue((lo + hi) // 2)
-        self.psi_slider.blockSignals(False)
-        self.psi_slider.setEnabled(True)
-        self._psi_moved(self.psi_slider.value())
+
+        def bands() -> None:
+            self.psi_slider.blockSignals(True)
+            self.psi_slider.setRange(lo, hi)
+            self.psi_slider.setValue((lo + hi) // 2)
+            self.psi_slider.blockSignals(False)
+            self.psi_slider.setEnabled(True)
+            self._psi_moved(self.psi_slider.value())
+
+        steps: list[Callable[[], None]] = [
+            lambda: self.bic.show_sweeps(bic_sweeps(policy)),
+            bands,
+            lambda: self.maps.show_maps(heat_maps(policy)),
+        ]
+        if then is not None:
+            steps.append(then)
+
+        def run(index: int) -> None:
+            if shown != self._shown:  # a newer result is being drawn
+                return
+            steps[index]()
+            if index + 1 < len(steps):
+                QtCore.QTimer.singleShot(_STEP_MS, lambda: run(index + 1))
+
         ks = ", ".join(f"{m.name.upper()} K = {m.chosen_k}" for m in report.models)
         where = f" · saved as {outcome.path}" if outcome.path else ""
         self.summary.setText(
@@ -317,6 +241,7 @@ class TrainingPanel(QtWidgets.QWidget):
             f"{policy.psi_range[0] * DEG:.1f}–{policy.psi_range[1] * DEG:.1f}°, {ks} "
             f"(selection by {report.selection}, seed {report.seed}, {report.trained_at}){where}"
         )
+        run(0)
 
     @QtCore.Slot(int)
     def _psi_moved(self, tenths: int) -> None:

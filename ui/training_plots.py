@@ -1,7 +1,9 @@
-"""Plots of a training run: BIC per K, GMR mean ±2σ over the demonstrations, r/θ heat maps.
+"""Plots of a training run: BIC per K and r/θ heat maps (the GMR mean ±2σ is in
+:mod:`ui.band_plots`).
 
 Each widget takes plain arrays (what the policy and its training report hold) and draws them;
-none of them fits or evaluates anything itself.
+none of them fits or evaluates anything itself. The plots are built once and then updated, so a
+new result costs the GUI thread data updates, not new plot items.
 """
 
 from __future__ import annotations
@@ -42,169 +44,103 @@ class BicSweep:
     heldout_unit: str = "mm"
 
 
-class BicPlots(pg.GraphicsLayoutWidget):
-    """One column per GMM: BIC against K on top, held-out error against K below."""
+def fixed_layout(plot: pg.PlotItem, width: int = 64) -> None:
+    """Keep ``plot``'s layout still when its data, title and labels change: a fixed left axis
+    width (it would fit itself to longer numbers) and space kept for a title and a bottom
+    label. A layout change while data arrives costs a second paint of the whole view."""
+    plot.getAxis("left").setWidth(width)
+    for name in ("left", "bottom"):  # else an axis resizes itself while it paints
+        plot.getAxis(name).setStyle(autoExpandTextSpace=False, autoReduceTextSpace=False)
+    if plot.titleLabel.text in ("", None):
+        plot.setTitle(" ")
+    if not plot.getAxis("bottom").labelText:
+        plot.setLabel("bottom", " ")
 
-    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
+
+def equal_columns(view: pg.GraphicsLayoutWidget, columns: int) -> None:
+    """Share the width equally among ``columns`` columns whatever their titles say (else a new
+    title moves every plot and the whole view paints again)."""
+    for col in range(columns):
+        view.ci.layout.setColumnStretchFactor(col, 1)
+        view.ci.layout.setColumnPreferredWidth(col, 1.0)
+
+
+class BicPlots(pg.GraphicsLayoutWidget):
+    """One column per GMM: BIC against K on top, held-out error against K below. Built once
+    for ``columns`` GMMs (another count rebuilds it), then updated with ``setData``."""
+
+    def __init__(self, columns: int = 3, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
+        self.setMinimumHeight(260)
         self.bic_curves: list[pg.PlotDataItem] = []
         self.heldout_curves: list[pg.PlotDataItem] = []
         self.chosen_lines: list[pg.InfiniteLine] = []
-        self.setMinimumHeight(260)
+        self._heldout_lines: list[pg.InfiniteLine] = []
+        self._plots: list[tuple[pg.PlotItem, pg.PlotItem]] = []
+        self._build(columns)
 
-    def show_sweeps(self, sweeps: Sequence[BicSweep]) -> None:
+    def _build(self, columns: int) -> None:
         self.clear()
         self.bic_curves, self.heldout_curves, self.chosen_lines = [], [], []
-        for col, sweep in enumerate(sweeps):
-            ks = np.array(sorted(sweep.bic), dtype=float)
-            bic = np.array([sweep.bic[int(k)] for k in ks])
-            top = self.addPlot(row=0, col=col, title=sweep.name)
+        self._heldout_lines, self._plots = [], []
+        for col in range(columns):
+            top = self.addPlot(row=0, col=col)
+            top.disableAutoRange()  # ranges are set from the data: nothing to fit while painting
             top.setLabel("left", "BIC")
+            fixed_layout(top)
             top.showGrid(x=True, y=True, alpha=0.25)
-            curve = top.plot(ks, bic, pen=style.MODEL_COLOR, symbol="o", symbolSize=6)
-            self.bic_curves.append(curve)
+            self.bic_curves.append(
+                top.plot([], [], pen=style.MODEL_COLOR, symbol="o", symbolSize=6)
+            )
             chosen = pg.InfiniteLine(
-                sweep.chosen_k,
+                0.0,
                 angle=90,
                 pen=pg.mkPen(style.ERROR_COLOR, width=1.5),
-                label=f"K = {sweep.chosen_k}",
+                label="K = {value:.0f}",
                 labelOpts={"position": 0.9, "color": style.ERROR_COLOR},
             )
             top.addItem(chosen)
             self.chosen_lines.append(chosen)
             bottom = self.addPlot(row=1, col=col)
+            bottom.disableAutoRange()
             bottom.setXLink(top)
             bottom.setLabel("bottom", "number of components K")
+            fixed_layout(bottom)
             bottom.showGrid(x=True, y=True, alpha=0.25)
+            self.heldout_curves.append(
+                bottom.plot([], [], pen=style.ARM_COLORS[0], symbol="s", symbolSize=6)
+            )
+            line = pg.InfiniteLine(0.0, angle=90, pen=style.ERROR_COLOR)
+            bottom.addItem(line)
+            self._heldout_lines.append(line)
+            self._plots.append((top, bottom))
+        equal_columns(self, columns)
+
+    def show_sweeps(self, sweeps: Sequence[BicSweep]) -> None:
+        if len(sweeps) != len(self._plots):
+            self._build(len(sweeps))
+        for i, sweep in enumerate(sweeps):
+            top, bottom = self._plots[i]
+            top.setTitle(sweep.name)
+            ks = np.array(sorted(sweep.bic), dtype=float)
+            bic = np.array([sweep.bic[int(k)] for k in ks])
+            self.bic_curves[i].setData(ks, bic)
+            if ks.size:
+                top.setXRange(ks[0] - 0.5, ks[-1] + 0.5, padding=0.0)
+                top.setYRange(float(bic.min()), float(bic.max()), padding=0.1)
+            self.chosen_lines[i].setValue(sweep.chosen_k)
+            self._heldout_lines[i].setValue(sweep.chosen_k)
+            self._heldout_lines[i].setVisible(bool(sweep.heldout))
             if sweep.heldout:
                 hk = np.array(sorted(sweep.heldout), dtype=float)
                 err = np.array([sweep.heldout[int(k)] for k in hk])
                 bottom.setLabel("left", f"held-out error ({sweep.heldout_unit})")
-                self.heldout_curves.append(
-                    bottom.plot(hk, err, pen=style.ARM_COLORS[0], symbol="s", symbolSize=6)
-                )
-                bottom.addItem(pg.InfiniteLine(sweep.chosen_k, angle=90, pen=style.ERROR_COLOR))
+                self.heldout_curves[i].setData(hk, err)
+                bottom.setYRange(float(err.min()), float(err.max()), padding=0.1)
             else:
                 bottom.setLabel("left", "held-out error —")
-
-
-@dataclass(frozen=True)
-class CurvePanel:
-    """One output against one input, for the mean ±2σ plots.
-
-    Attributes
-    ----------
-    title, x_label, y_label : str
-        Shown on the plot (labels include units).
-    demos : sequence of (x (M,), y (M,))
-        The demonstrations' curves, display units.
-    x : ndarray, shape (N,)
-        Query points of the model, display units.
-    mean, std : ndarray, shape (N,)
-        Model mean and standard deviation at ``x``, display units.
-    arm : int
-        Colour of the model curve.
-    measured : (x (K,), y (K,)), optional
-    model_label : str
-        Legend text of the model curve.
-    """
-
-    title: str
-    x_label: str
-    y_label: str
-    demos: Sequence[tuple[FloatArray, FloatArray]]
-    x: FloatArray
-    mean: FloatArray
-    std: FloatArray
-    arm: int = 0
-    measured: tuple[FloatArray, FloatArray] | None = None
-    """What was executed (x, y), drawn dashed over the model, display units."""
-    model_label: str = "GMR mean ±2σ"
-
-
-class MeanBandPlots(pg.GraphicsLayoutWidget):
-    """A grid of plots: grey demonstrations, the model mean and a ±2σ band on each."""
-
-    COLUMNS = 3
-
-    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
-        super().__init__(parent)
-        self.mean_curves: list[pg.PlotDataItem] = []
-        self.demo_curves: list[list[pg.PlotDataItem]] = []
-        self.measured_curves: list[pg.PlotDataItem] = []
-
-    def show_panels(
-        self,
-        panels: Sequence[CurvePanel],
-        demo_psi_deg: Sequence[float] = (),
-        psi_deg: float | None = None,
-    ) -> None:
-        """Draw ``panels``; with ``demo_psi_deg`` also a plot of the demonstrations' elbow
-        angles and the angle the panels are drawn at (``psi_deg``)."""
-        self.clear()
-        self.mean_curves, self.demo_curves, self.measured_curves = [], [], []
-        if demo_psi_deg:
-            n = len(panels)
-            plot = self.addPlot(row=n // self.COLUMNS, col=n % self.COLUMNS)
-            plot.setTitle("elbow angles of the demonstrations")
-            plot.setLabel("bottom", "demonstration")
-            plot.setLabel("left", "ψ (deg)")
-            plot.showGrid(x=False, y=True, alpha=0.2)
-            index = np.arange(1, len(demo_psi_deg) + 1, dtype=float)
-            plot.plot(
-                index,
-                np.asarray(demo_psi_deg),
-                pen=None,
-                symbol="o",
-                symbolSize=8,
-                symbolBrush=style.DEMO_COLOR[:3],
-            )
-            if psi_deg is not None:
-                plot.addItem(
-                    pg.InfiniteLine(
-                        psi_deg,
-                        angle=0,
-                        pen=style.MODEL_COLOR,
-                        label=f"shown: {psi_deg:.1f}°",
-                        labelOpts={
-                            "position": 0.92,
-                            "color": style.MODEL_COLOR,
-                            "anchors": [(1, 1), (1, 1)],
-                        },
-                    )
-                )
-            plot.setXRange(0.5, len(demo_psi_deg) + 0.5, padding=0)
-            plot.getAxis("bottom").setTicks([[(float(i), str(int(i))) for i in index]])
-        for i, panel in enumerate(panels):
-            plot = self.addPlot(row=i // self.COLUMNS, col=i % self.COLUMNS, title=panel.title)
-            plot.setLabel("bottom", panel.x_label)
-            plot.setLabel("left", panel.y_label)
-            plot.showGrid(x=True, y=True, alpha=0.2)
-            demo_pen = pg.mkPen(style.DEMO_COLOR, width=1)
-            self.demo_curves.append([plot.plot(x, y, pen=demo_pen) for x, y in panel.demos])
-            upper = plot.plot(panel.x, panel.mean + 2 * panel.std, pen=None)
-            lower = plot.plot(panel.x, panel.mean - 2 * panel.std, pen=None)
-            plot.addItem(pg.FillBetweenItem(upper, lower, brush=style.band_brush(panel.arm)))
-            self.mean_curves.append(
-                plot.plot(panel.x, panel.mean, pen=style.arm_pen(panel.arm, 2.5))
-            )
-            if panel.measured is not None:
-                dashed = pg.mkPen(style.MODEL_COLOR, width=1.5, style=QtCore.Qt.PenStyle.DashLine)
-                self.measured_curves.append(plot.plot(*panel.measured, pen=dashed))
-            plot.invertX(panel.x_label.startswith("φ"))  # the sleeve goes from +90° to −90°
-            ys = [panel.mean - 2 * panel.std, panel.mean + 2 * panel.std]
-            ys += [y for _, y in panel.demos]
-            if panel.measured is not None and panel.measured[1].size:
-                ys.append(panel.measured[1])
-            low = min(float(np.nanmin(y)) for y in ys)
-            high = max(float(np.nanmax(y)) for y in ys)
-            plot.setYRange(low, high, padding=0.08)
-            if i == 0:
-                legend = plot.addLegend(offset=(5, 5))
-                legend.addItem(self.demo_curves[-1][0] if self.demo_curves[-1] else upper, "demos")
-                legend.addItem(self.mean_curves[-1], panel.model_label)
-                if self.measured_curves:
-                    legend.addItem(self.measured_curves[-1], "measured")
+                self.heldout_curves[i].setData([], [])
+        self.sceneObj.prepareForPaint()  # view transforms now: one paint, not several
 
 
 @dataclass(frozen=True)
@@ -233,51 +169,73 @@ class HeatMap:
 
 
 class HeatMaps(pg.GraphicsLayoutWidget):
-    """The paper's surfaces r(φ, ψ) and θ(φ, ψ) as colour maps, one per output."""
+    """The paper's surfaces r(φ, ψ) and θ(φ, ψ) as colour maps, one per output. Built once for
+    ``n_maps`` maps (another count rebuilds it), then updated with new images."""
 
     COLUMNS = 2
 
-    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
+    def __init__(self, n_maps: int = 4, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.images: list[pg.ImageItem] = []
+        self._plots: list[pg.PlotItem] = []
+        self._bars: list[pg.ColorBarItem] = []
+        self._bounds: list[tuple[pg.InfiniteLine, ...]] = []
+        self._build(n_maps)
 
-    def show_maps(self, maps: Sequence[HeatMap]) -> None:
+    def _build(self, n_maps: int) -> None:
         self.clear()
-        self.images = []
+        self.images, self._plots, self._bars, self._bounds = [], [], [], []
         cmap = pg.colormap.get("viridis")
-        for i, heat in enumerate(maps):
+        dashed = pg.mkPen("w", width=1, style=QtCore.Qt.PenStyle.DashLine)
+        for i in range(n_maps):
             row, col = divmod(i, self.COLUMNS)
-            plot = self.addPlot(row=row, col=2 * col, title=heat.title)
-            plot.setLabel("bottom", heat.x_label)
+            plot = self.addPlot(row=row, col=2 * col)
+            plot.disableAutoRange()
             plot.setLabel("left", "ψ elbow angle (deg)")
-            image = pg.ImageItem(np.asarray(heat.values, dtype=float).T, axisOrder="col-major")
-            image.setColorMap(cmap)
-            dphi = (heat.phi[-1] - heat.phi[0]) / max(len(heat.phi) - 1, 1)
-            dpsi = (heat.psi[-1] - heat.psi[0]) / max(len(heat.psi) - 1, 1)
-            image.setRect(
-                QtCore.QRectF(
-                    heat.phi[0] - dphi / 2,
-                    heat.psi[0] - dpsi / 2,
-                    heat.phi[-1] - heat.phi[0] + dphi,
-                    heat.psi[-1] - heat.psi[0] + dpsi,
-                )
-            )
-            plot.addItem(image)
+            fixed_layout(plot)
             plot.invertX(True)
-            if heat.psi_trained is not None:
-                for bound in heat.psi_trained:
-                    plot.addItem(
-                        pg.InfiniteLine(
-                            bound,
-                            angle=0,
-                            pen=pg.mkPen("w", width=1, style=QtCore.Qt.PenStyle.DashLine),
-                        )
-                    )
-            finite = np.asarray(heat.values)[np.isfinite(heat.values)]
-            levels = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-            bar = pg.ColorBarItem(
-                values=levels, colorMap=cmap, label=heat.unit, interactive=False, width=14
+            image = pg.ImageItem(axisOrder="col-major")
+            image.setColorMap(cmap)
+            plot.addItem(image)
+            bounds = (
+                pg.InfiniteLine(0.0, angle=0, pen=dashed),
+                pg.InfiniteLine(0.0, angle=0, pen=dashed),
             )
+            for line in bounds:
+                line.setVisible(False)
+                plot.addItem(line)
+            bar = pg.ColorBarItem(values=(0.0, 1.0), colorMap=cmap, interactive=False, width=14)
             bar.setImageItem(image)
             self.addItem(bar, row=row, col=2 * col + 1)
             self.images.append(image)
+            self._plots.append(plot)
+            self._bars.append(bar)
+            self._bounds.append(bounds)
+
+    def show_maps(self, maps: Sequence[HeatMap]) -> None:
+        if len(maps) != len(self.images):
+            self._build(len(maps))
+        for i, heat in enumerate(maps):
+            plot, image, bar = self._plots[i], self.images[i], self._bars[i]
+            plot.setTitle(heat.title)
+            plot.setLabel("bottom", heat.x_label)
+            values = np.asarray(heat.values, dtype=float)
+            finite = values[np.isfinite(values)]
+            levels = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+            image.setImage(values.T, autoLevels=False, levels=levels)
+            dphi = (heat.phi[-1] - heat.phi[0]) / max(len(heat.phi) - 1, 1)
+            dpsi = (heat.psi[-1] - heat.psi[0]) / max(len(heat.psi) - 1, 1)
+            rect = QtCore.QRectF(
+                heat.phi[0] - dphi / 2,
+                heat.psi[0] - dpsi / 2,
+                heat.phi[-1] - heat.phi[0] + dphi,
+                heat.psi[-1] - heat.psi[0] + dpsi,
+            )
+            image.setRect(rect)
+            plot.setRange(rect, padding=0.02)
+            bar.setLevels(levels)
+            bar.axis.setLabel(heat.unit)
+            for line, bound in zip(self._bounds[i], heat.psi_trained or (None, None), strict=True):
+                line.setVisible(bound is not None)
+                if bound is not None:
+                    line.setValue(bound)
