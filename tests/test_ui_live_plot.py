@@ -69,3 +69,16 @@ def test_value_range_grows_when_samples_leave_it(qtbot, plot):
     plot.refresh()
     low, high = plot.plots[1].viewRange()[1]
     assert low <= 0.0 and high >= 73.0
+
+
+def test_an_azimuth_crossing_180_degrees_is_a_break_not_a_line(qtbot, plot):
+    t = np.arange(200) / 1000.0
+    phi = np.where(t < 0.1, np.pi - 0.01, -np.pi + 0.01)  # wraps once, as φ does behind the arm
+    values = np.column_stack([0.1 + 0 * t, 1.0 + 0 * t, phi, 0.2 + 0 * t, 2.0 + 0 * t, phi / 2])
+    plot.buffer.extend(t, values)
+    plot.refresh()
+    assert plot.point_counts() == [200] * 6  # every sample is still drawn
+    wrapped = plot.curves[0].opts["connect"]  # arm 1 φ: jumps by ~360°
+    assert isinstance(wrapped, np.ndarray) and wrapped.sum() == 198 and not wrapped[99]
+    assert plot.curves[1].opts["connect"] == "auto"  # arm 2 φ jumps by 180°: no wrap
+    assert plot.curves[2].opts["connect"] == "auto"  # r never wraps

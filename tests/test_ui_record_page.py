@@ -89,3 +89,33 @@ def test_discard_marks_the_session_and_rerecord_starts_again(qtbot, page):
     with qtbot.waitSignal(page.recorded, timeout=20_000):
         page.panel.discard_button.click()
     assert not page.store.entry(again.args[0]).kept
+
+
+def test_g_works_the_teleoperated_grippers_and_the_recording_notes_it(qtbot, page):
+    page.panel.teleop.setChecked(True)
+    with qtbot.waitSignal(page.link.started, timeout=20_000):
+        page.panel.start_button.click()
+    assert page.grippers.holding == {0: True, 1: True}  # grasped before the recording
+    with qtbot.waitSignal(
+        page.grippers.changed, timeout=10_000, check_params_cb=lambda t: "…" not in t
+    ):
+        assert _press(page, QtCore.Qt.Key.Key_G)
+    assert page.panel.phase.text() == "arm 1 released; arm 2 released"
+    assert page.grippers.holding == {0: False, 1: False}
+    assert _press(page, QtCore.Qt.Key.Key_2)  # arm 2 only
+    with qtbot.waitSignal(
+        page.grippers.changed, timeout=10_000, check_params_cb=lambda t: "…" not in t
+    ):
+        assert _press(page, QtCore.Qt.Key.Key_G)
+    assert page.panel.phase.text() == "arm 2 holds the garment"
+    qtbot.waitUntil(
+        lambda: (
+            page.backend.read_state().arms[0].gripper_width
+            > page.backend.read_state().arms[1].gripper_width + 0.01
+        ),
+        timeout=10_000,
+    )  # arm 1 stays open, arm 2 closed on the cloth
+    with qtbot.waitSignal(page.recorded, timeout=20_000) as recorded:
+        page.panel.stop_button.click()
+    notes = [e.message for e in read_session(recorded.args[0].path).events if e.kind == "note"]
+    assert "arm 1 released; arm 2 released" in notes and "arm 2 holds the garment" in notes

@@ -8,6 +8,7 @@ import pytest
 from PySide6 import QtCore
 
 from tests.ui_support import SmallSceneRenderer
+from ui.render_worker import MAX_RENDER_SIZE, render_size
 from ui.scene_view import SceneView
 
 
@@ -16,9 +17,9 @@ def test_frames_arrive_from_a_worker_thread_and_the_mouse_orbits(qtbot):
 
     renderer_cameras = []
 
-    def factory():
+    def factory(width, height):
         made_in.append(threading.get_ident())
-        renderer = SmallSceneRenderer()
+        renderer = SmallSceneRenderer(width, height)
         renderer.cameras = renderer_cameras
         return renderer
 
@@ -45,7 +46,7 @@ def test_frames_arrive_from_a_worker_thread_and_the_mouse_orbits(qtbot):
 
 
 def test_a_renderer_that_cannot_start_is_reported(qtbot):
-    def factory():
+    def factory(width, height):
         raise RuntimeError("no OpenGL context available")
 
     view = SceneView()
@@ -54,3 +55,36 @@ def test_a_renderer_that_cannot_start_is_reported(qtbot):
     with qtbot.waitSignal(view.failed, timeout=5000) as failed:
         view.set_renderer(factory)
     assert "no OpenGL context available" in failed.args[0]
+
+
+def test_frames_take_the_views_shape_within_the_pixel_budget(qtbot):
+    sizes = []
+
+    def factory(width, height):
+        sizes.append((width, height))
+        return SmallSceneRenderer(width, height)
+
+    view = SceneView(factory, max_fps=30, pixel_budget=200 * 150)
+    qtbot.addWidget(view)
+    view.resize(400, 300)
+    view.show()
+    qtbot.waitUntil(lambda: view.frames_shown >= 1, timeout=15000)
+    view.resize(900, 300)  # a wide view: frames of its shape, not a letterboxed 4:3 one
+    qtbot.waitUntil(lambda: view.frame_size[0] > 2 * view.frame_size[1], timeout=15000)
+    width, height = view.frame_size
+    assert width / height == pytest.approx(3.0, rel=0.02)
+    assert width * height <= 200 * 150 * 1.01
+    assert sizes[0] == (200, 150) and sizes[-1] == (width, height)
+    image = view.grab().toImage()  # filled to the sides
+    edge = image.pixelColor(5, 150)
+    assert (edge.red(), edge.green(), edge.blue()) != (0x2B, 0x2D, 0x31)
+    view.stop()
+
+
+def test_render_size_keeps_the_aspect_and_the_limits():
+    assert render_size(640, 480) == (640, 480)
+    assert render_size(320, 240) == (320, 240)  # never more than the view shows
+    w, h = render_size(2400, 600)
+    assert w / h == pytest.approx(4.0, rel=0.01) and w * h <= 640 * 480
+    w, h = render_size(20000, 100, budget=10**7)
+    assert w <= MAX_RENDER_SIZE[0] and h <= MAX_RENDER_SIZE[1]

@@ -11,6 +11,7 @@ from dresscapture.capture import Recorder
 from dresscapture.robots.base import Mode
 from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
 from dresscapture.robots.synthetic_driver import SyntheticDresser, synthetic_posture
+from dresscapture.session.annotations import load_annotation
 from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.reader import read_session
 from dresscapture.session.records import Garment, TrialInfo
@@ -118,3 +119,31 @@ def test_annotate_discard_and_restore_go_to_the_store(qtbot, browser, recorded):
     with qtbot.waitSignal(browser.listed, timeout=20_000):
         form.restore_button.click()
     assert store.entry(result.session_id).kept
+
+
+def test_a_measured_effectiveness_stays_measured_when_other_fields_are_saved(
+    qtbot, browser, recorded
+):
+    store, result = recorded
+    store.annotate(result.session_id, effectiveness=0.87654, effectiveness_source="measured")
+    _listed(qtbot, browser)
+    with qtbot.waitSignal(browser.opened, timeout=20_000):
+        browser.select(result.session_id)
+    form = browser.annotation
+    assert form.effectiveness.text() == "87.7 %" and form.source.text() == "measured by the twin"
+    form.notes.setPlainText("garment settled well")
+    with qtbot.waitSignal(browser.listed, timeout=20_000):
+        form.save_button.click()
+    annotation = load_annotation(result.path)
+    assert annotation.effectiveness == 0.87654 and annotation.effectiveness_source == "measured"
+    assert annotation.notes == "garment settled well"
+    assert form.source.text() == "measured by the twin"
+
+    form.effectiveness.setValue(80.0)  # the operator corrects it: now typed
+    with qtbot.waitSignal(browser.listed, timeout=20_000):
+        form.save_button.click()
+    annotation = load_annotation(result.path)
+    assert annotation.effectiveness == pytest.approx(0.80)
+    assert (
+        annotation.effectiveness_source == "typed" and form.source.text() == "typed by an operator"
+    )

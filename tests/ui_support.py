@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from dresscapture.sim.render import OrbitCamera
 from numpy.typing import NDArray
+
+from dresscapture.sim.render import OrbitCamera
 
 #: A small scene of our own for the 3-D view's tests: a floor, a box and a capsule "arm".
 SMALL_SCENE = """
 <mujoco>
-  <visual><global offwidth="320" offheight="240"/></visual>
+  <visual><global offwidth="1280" offheight="960"/></visual>
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1"/>
     <geom type="plane" size="2 2 0.1" rgba="0.8 0.8 0.8 1"/>

@@ -21,7 +21,7 @@ from dresscapture.errors import BackendError
 from dresscapture.robots.base import Backend, Gripper, Mode
 from dresscapture.sim.render import OrbitCamera
 from ui.recording import Procedure
-from ui.scene_view import RendererFactory
+from ui.render_worker import RendererFactory
 
 BackendKind = Literal["sim", "real", "synthetic"]
 #: Hears the step a scripted demonstration begins (a sentence, e.g. "dressing").
@@ -147,8 +147,17 @@ class _TwinFrames:
         self._renderer.close()
 
 
-def renderer_for(backend: Backend, width: int = 640, height: int = 480) -> RendererFactory | None:
+def renderer_for(backend: Backend) -> RendererFactory | None:
     """A factory of the backend's offscreen renderer (the twin), or ``None`` if it has none."""
     if backend.info.kind != "sim":
         return None
-    return lambda: _TwinFrames(backend, width, height)
+    return lambda width, height: _TwinFrames(backend, width, height)
+
+
+def no_view_reason(backend: Backend | None) -> str:
+    """What the 3-D view says when ``backend`` has no renderer."""
+    if backend is None:
+        return "no backend connected"
+    if backend.info.kind == "real":
+        return "the real arms have no 3-D view here: watch the arms themselves"
+    return f"the {backend.info.kind} backend has no 3-D scene (the MuJoCo twin has one)"

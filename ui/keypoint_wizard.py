@@ -68,7 +68,7 @@ class FrameDrawing(pg.PlotWidget):
         self._add(
             pg.ArrowItem(pos=(0.0, -radius), angle=180, headLen=10, brush="#7b1fa2", pen=None)
         )
-        self._add_text("φ: +90° → 0° → −90°", radius * 0.75, -radius * 0.55, "#7b1fa2", (0, 0.5))
+        self._add_text("φ: +90° → 0° → −90°", radius * 1.1, -radius * 0.5, "#7b1fa2", (0, 0.5))
         arm = pg.PlotDataItem(
             xy[:, 0], xy[:, 1], pen=pg.mkPen("#444444", width=3), symbol="o", symbolSize=9
         )
@@ -139,6 +139,11 @@ class KeypointWizard(QtWidgets.QGroupBox):
         self.message = QtWidgets.QLabel()
         self.message.setWordWrap(True)
         self.drawing = FrameDrawing()
+        self.drawing_hint = QtWidgets.QLabel(
+            "The arm and its dressing frame are drawn here once wrist, elbow and shoulder exist."
+        )
+        self.drawing_hint.setObjectName("hint")
+        self.drawing_hint.setWordWrap(True)
 
         grid = QtWidgets.QFormLayout()
         for name, label in self.rows.items():
@@ -154,6 +159,7 @@ class KeypointWizard(QtWidgets.QGroupBox):
         layout.addLayout(buttons)
         layout.addWidget(self.message)
         layout.addWidget(self.psi_label)
+        layout.addWidget(self.drawing_hint)
         layout.addWidget(self.drawing, 1)
         self._update()
 
@@ -260,3 +266,4 @@ class KeypointWizard(QtWidgets.QGroupBox):
         self.psi_label.setText(
             f"ψ = {np.rad2deg(self.frame.psi):.1f}°" if self.frame is not None else "ψ —"
         )
+        self.drawing_hint.setVisible(self.frame is None)

@@ -17,13 +17,14 @@ from dresscapture.session.live import CaptureStatus
 from dresscapture.session.records import EndReason, EventKind, Garment, TrialInfo
 from dresscapture.session.store import SessionStore
 from ui import backends
+from ui import teleop as teleop_keys
 from ui.keypoint_wizard import KeypointWizard
 from ui.live_plot import LivePlot
 from ui.record_panel import GARMENTS, KEYS, RecordPanel
 from ui.recording import Procedure, RecordingLink
 from ui.scene_view import SceneView
 from ui.tasks import describe_error
-from ui.teleop import Teleop
+from ui.teleop import Grippers, Teleop
 
 _TEXT_INPUTS = (QtWidgets.QLineEdit, QtWidgets.QPlainTextEdit, QtWidgets.QTextEdit,
                 QtWidgets.QAbstractSpinBox)  # fmt: skip
@@ -54,11 +55,15 @@ class RecordPage(QtWidgets.QWidget):
         self.wizard.set_source(None)
         self.panel = RecordPanel()
         self.link = RecordingLink(self.live.buffer, self)
+        self.grippers = Grippers(self)
 
         self.panel.start_requested.connect(self.start)
         self.panel.stop_requested.connect(self.stop)
         self.panel.discard_requested.connect(self.discard)
         self.panel.rerecord_requested.connect(self.rerecord)
+        self.panel.teleop.toggled.connect(
+            lambda on: self.scene.set_hint(teleop_keys.HELP if on else "")
+        )
         self.panel.garment.currentIndexChanged.connect(
             lambda _: self.garment_changed.emit(self.panel.garment_kind)
         )
@@ -68,6 +73,8 @@ class RecordPage(QtWidgets.QWidget):
         self.link.ended.connect(self._on_ended)
         self.link.failed.connect(self.failed)
         self.link.phase.connect(self.panel.show_phase)
+        self.grippers.changed.connect(self._on_grippers)
+        self.grippers.failed.connect(self.failed)
         self.scene.failed.connect(self.failed)
         self.scene.view_drag.connect(self._on_view_drag)
 
@@ -102,7 +109,10 @@ class RecordPage(QtWidgets.QWidget):
                 teleop_ok=backend.info.can_guide_by_targets,
                 by_hand=not backend.info.can_guide_by_targets,
             )
-        self.scene.set_renderer(None if backend is None else backends.renderer_for(backend))
+        self.scene.set_renderer(
+            None if backend is None else backends.renderer_for(backend),
+            backends.no_view_reason(backend),
+        )
         self._update_controls()
 
     def show_garment(self, kind: str) -> None:
@@ -170,6 +180,8 @@ class RecordPage(QtWidgets.QWidget):
             self.wizard.restart()
         try:
             driver, procedure = self._demonstrator(backend, reuse)
+            grasped = backend.info.kind != "sim"  # what prepare_demonstration does
+            self.grippers.reset({arm: grasped for arm in range(len(backend.info.arms))})
             self.panel.show_phase("")
             self.link.start(
                 backend,
@@ -282,10 +294,23 @@ class RecordPage(QtWidgets.QWidget):
             return True
         if event.isAutoRepeat():
             return False
+        if key == KEYS["gripper"] and self.teleop is not None:
+            self.toggle_grippers()
+            return True
         if key == KEYS["keypoint"] and self.wizard.capture_button.isEnabled():
             self.wizard.capture()
             return True
         return self.panel.handle_key(event)
+
+    def toggle_grippers(self) -> None:
+        """G while teleoperating: grasp with the selected arm(s), or release if they all hold."""
+        if self.backend is not None and self.teleop is not None:
+            self.grippers.toggle(self.backend, self.teleop.arms)
+
+    def _on_grippers(self, text: str) -> None:
+        self.panel.show_phase(text)
+        if self.link.recording:
+            self._guard(lambda: self.link.mark(EventKind.NOTE, text))
 
     def shutdown(self) -> RecordingResult | None:
         """Stop a running recording and wait for the file to be complete; stop rendering."""

@@ -9,7 +9,6 @@ from __future__ import annotations
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from dresscapture.session.live import CaptureState, CaptureStatus
-from ui import teleop
 
 #: Keys of the record controls (shown on the buttons).
 KEYS = {
@@ -18,8 +17,10 @@ KEYS = {
     "discard": QtCore.Qt.Key.Key_Delete,
     "rerecord": QtCore.Qt.Key.Key_N,
     "keypoint": QtCore.Qt.Key.Key_K,
+    "gripper": QtCore.Qt.Key.Key_G,
 }
-KEY_NAMES = {"start": "R", "stop": "Space", "discard": "Del", "rerecord": "N", "keypoint": "K"}
+KEY_NAMES = {"start": "R", "stop": "Space", "discard": "Del", "rerecord": "N", "keypoint": "K",
+             "gripper": "G"}  # fmt: skip
 
 #: Armscye circumference of each garment, m (the paper's 45 cm tight and 55 cm loose).
 GARMENTS = {"tight": 0.45, "loose": 0.55}
@@ -63,9 +64,6 @@ class RecordPanel(QtWidgets.QGroupBox):
         self.phase = QtWidgets.QLabel("—")
         self.phase.setWordWrap(True)
         self.session.setTextInteractionFlags(QtCore.Qt.TextInteractionFlag.TextSelectableByMouse)
-        self.help = QtWidgets.QLabel(teleop.HELP)
-        self.help.setWordWrap(True)
-        self.help.setObjectName("hint")
 
         form = QtWidgets.QFormLayout()
         form.addRow("garment", self.garment)
@@ -97,7 +95,6 @@ class RecordPanel(QtWidgets.QGroupBox):
         layout.addLayout(form)
         layout.addLayout(buttons)
         layout.addLayout(counters)
-        layout.addWidget(self.help)
         self.set_recording(False)
 
     def _button(self, text: str, key: str, signal: QtCore.SignalInstance) -> QtWidgets.QPushButton:

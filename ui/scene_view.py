@@ -1,128 +1,18 @@
-"""The twin's 3-D view: rendered offscreen in a worker thread, orbited with the mouse.
+"""The twin's 3-D view: frames from a render thread, orbited with the mouse.
 
-A :class:`RenderWorker` thread creates the renderer (an OSMesa/EGL context belongs to the thread
-that made it), renders at most ``max_fps`` frames a second into a ``QImage`` and hands each frame
-to the GUI thread through a queued signal. :class:`SceneView` paints the newest frame scaled to
-its size, shows the achieved frame rate, and turns mouse drags and the wheel into an
+:class:`SceneView` paints the newest frame of its :class:`~ui.render_worker.RenderWorker`
+scaled to its size — rendered in the view's aspect ratio (the renderer is remade when the view's
+shape settles) — shows the achieved frame rate, and turns mouse drags and the wheel into an
 :class:`~dresscapture.sim.render.OrbitCamera` (the twin renderer's camera, degrees) the worker
 reads before each frame. Rendering pauses while the view is hidden.
 """
 
 from __future__ import annotations
 
-import logging
-import threading
-import time
-from collections.abc import Callable
-from typing import Protocol
-
-import numpy as np
-from dresscapture.sim.render import OrbitCamera
-from numpy.typing import NDArray
 from PySide6 import QtCore, QtGui, QtWidgets
 
-_log = logging.getLogger(__name__)
-
-
-class FrameRenderer(Protocol):
-    """What the worker renders with; made by a factory *inside* the worker thread."""
-
-    def render(self, camera: OrbitCamera) -> NDArray[np.uint8]:
-        """One RGB frame, shape (H, W, 3)."""
-        ...
-
-    def close(self) -> None:
-        """Free the GL context (called in the worker thread)."""
-        ...
-
-
-RendererFactory = Callable[[], FrameRenderer]
-
-
-class RenderWorker(QtCore.QObject):
-    """Renders frames in its own thread until :meth:`stop`.
-
-    A plain Python thread (not a ``QThread``, whose wrapper must not be released by the thread it
-    runs) with signals queued to the GUI thread.
-    """
-
-    frame = QtCore.Signal(QtGui.QImage, float)  # image, achieved frames per second
-    failed = QtCore.Signal(str)
-
-    def __init__(self, factory: RendererFactory, max_fps: float = 30.0) -> None:
-        super().__init__()
-        self._factory = factory
-        self._period = 1.0 / max_fps
-        self._camera = OrbitCamera()
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._running = threading.Event()
-        self._running.set()
-        self._thread = threading.Thread(target=self.run, name="scene-render", daemon=True)
-        self.frames = 0
-
-    @property
-    def camera(self) -> OrbitCamera:
-        with self._lock:
-            return self._camera
-
-    @camera.setter
-    def camera(self, camera: OrbitCamera) -> None:
-        with self._lock:
-            self._camera = camera
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def set_paused(self, paused: bool) -> None:
-        if paused:
-            self._running.clear()
-        else:
-            self._running.set()
-
-    def stop(self, timeout_s: float = 5.0) -> None:
-        """Ask the thread to end and wait for it (the renderer is closed in the thread)."""
-        self._stop.set()
-        self._running.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout_s)
-            if self._thread.is_alive():
-                _log.warning("the render thread did not stop within %.1f s", timeout_s)
-
-    def run(self) -> None:
-        try:
-            renderer = self._factory()
-        except Exception as error:  # shown to the operator, not swallowed
-            _log.exception("could not create the scene renderer")
-            self.failed.emit(f"The 3-D view could not start: {error}")
-            return
-        try:
-            fps = 0.0
-            last = time.perf_counter()
-            while not self._stop.is_set():
-                self._running.wait()
-                if self._stop.is_set():
-                    break
-                start = time.perf_counter()
-                rgb = np.ascontiguousarray(renderer.render(self.camera))
-                height, width, _ = rgb.shape
-                image = QtGui.QImage(
-                    rgb.data, width, height, 3 * width, QtGui.QImage.Format.Format_RGB888
-                ).copy()
-                now = time.perf_counter()
-                dt = now - last
-                last = now
-                fps = 1.0 / dt if fps == 0.0 else 0.9 * fps + 0.1 / max(dt, 1e-6)
-                self.frames += 1
-                self.frame.emit(image, fps)
-                remaining = self._period - (time.perf_counter() - start)
-                if remaining > 0:
-                    self._stop.wait(remaining)
-        except Exception as error:
-            _log.exception("the scene renderer failed")
-            self.failed.emit(f"The 3-D view stopped: {error}")
-        finally:
-            renderer.close()
+from dresscapture.sim.render import OrbitCamera
+from ui.render_worker import PIXEL_BUDGET, RendererFactory, RenderWorker, render_size
 
 
 class SceneView(QtWidgets.QWidget):
@@ -138,6 +28,7 @@ class SceneView(QtWidgets.QWidget):
         self,
         factory: RendererFactory | None = None,
         max_fps: float = 30.0,
+        pixel_budget: int = PIXEL_BUDGET,
         parent: QtWidgets.QWidget | None = None,
     ) -> None:
         super().__init__(parent)
@@ -151,8 +42,14 @@ class SceneView(QtWidgets.QWidget):
         self.frames_shown = 0
         self._drag: QtCore.QPointF | None = None
         self._message = "no scene"
+        self._hint = ""
         self._worker: RenderWorker | None = None
         self._max_fps = max_fps
+        self._budget = pixel_budget
+        self._resized = QtCore.QTimer(self)  # the renderer is remade once resizing settles
+        self._resized.setSingleShot(True)
+        self._resized.setInterval(250)
+        self._resized.timeout.connect(self._apply_size)
         if factory is not None:
             self.set_renderer(factory)
 
@@ -160,13 +57,19 @@ class SceneView(QtWidgets.QWidget):
     def camera(self) -> OrbitCamera:
         return self._worker.camera if self._worker else OrbitCamera()
 
-    def set_renderer(self, factory: RendererFactory | None) -> None:
-        """Render with a new renderer (``None`` stops rendering)."""
+    @property
+    def frame_size(self) -> tuple[int, int]:
+        """Width and height of the newest frame shown, pixels ((0, 0) before the first)."""
+        return (0, 0) if self._image is None else (self._image.width(), self._image.height())
+
+    def set_renderer(self, factory: RendererFactory | None, why_none: str = "no scene") -> None:
+        """Render with a new renderer (``None`` stops rendering and shows ``why_none``)."""
         self.stop()
         self._image = None
-        self._message = "starting the 3-D view…" if factory else "no scene"
+        self._message = "starting the 3-D view…" if factory else why_none
         if factory is not None:
-            self._worker = RenderWorker(factory, self._max_fps)
+            size = render_size(self.width(), self.height(), self._budget)
+            self._worker = RenderWorker(factory, self._max_fps, size)
             self._worker.frame.connect(self._on_frame)
             self._worker.failed.connect(self._on_failed)
             self._worker.set_paused(not self.isVisible())
@@ -178,6 +81,16 @@ class SceneView(QtWidgets.QWidget):
         if self._worker is not None:
             self._worker.stop()
             self._worker = None
+
+    @property
+    def hint(self) -> str:
+        return self._hint
+
+    def set_hint(self, text: str) -> None:
+        """Text drawn along the bottom of the view, over the scene (e.g. the teleoperation
+        keys while they apply); empty for none."""
+        self._hint = text
+        self.update()
 
     @QtCore.Slot(QtGui.QImage, float)
     def _on_frame(self, image: QtGui.QImage, fps: float) -> None:
@@ -199,6 +112,7 @@ class SceneView(QtWidgets.QWidget):
         if self._image is None:
             painter.setPen(QtGui.QColor("#e0e0e0"))
             painter.drawText(self.rect(), QtCore.Qt.AlignmentFlag.AlignCenter, self._message)
+            self._paint_hint(painter)
             return
         scaled = self._image.size().scaled(self.size(), QtCore.Qt.AspectRatioMode.KeepAspectRatio)
         target = QtCore.QRect(QtCore.QPoint(0, 0), scaled)
@@ -211,6 +125,19 @@ class SceneView(QtWidgets.QWidget):
             QtCore.Qt.AlignmentFlag.AlignTop | QtCore.Qt.AlignmentFlag.AlignRight,
             f"{self.fps:4.1f} fps · drag: orbit · wheel: zoom · Shift-drag: move arm",
         )
+        self._paint_hint(painter)
+
+    def _paint_hint(self, painter: QtGui.QPainter) -> None:
+        if not self._hint:
+            return
+        flags = QtCore.Qt.TextFlag.TextWordWrap | QtCore.Qt.AlignmentFlag.AlignLeft
+        area = self.rect().adjusted(10, 0, -10, -8)
+        bounds = painter.boundingRect(area, int(flags), self._hint)
+        box = QtCore.QRect(area.left(), area.bottom() - bounds.height(), area.width(), 0)
+        box.setHeight(bounds.height())
+        painter.fillRect(box.adjusted(-6, -4, 6, 4), QtGui.QColor(0, 0, 0, 170))
+        painter.setPen(QtGui.QColor("white"))
+        painter.drawText(box, int(flags), self._hint)
 
     def mousePressEvent(self, event: QtGui.QMouseEvent) -> None:
         if event.button() == QtCore.Qt.MouseButton.LeftButton:
@@ -235,6 +162,14 @@ class SceneView(QtWidgets.QWidget):
         if self._worker is not None:
             steps = event.angleDelta().y() / 120.0
             self._worker.camera = self._worker.camera.orbit(zoom=1.1**steps)
+
+    def resizeEvent(self, event: QtGui.QResizeEvent) -> None:
+        self._resized.start()
+        super().resizeEvent(event)
+
+    def _apply_size(self) -> None:
+        if self._worker is not None:
+            self._worker.set_size(render_size(self.width(), self.height(), self._budget))
 
     def showEvent(self, event: QtGui.QShowEvent) -> None:
         if self._worker is not None:

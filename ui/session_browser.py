@@ -14,11 +14,12 @@ import numpy as np
 from numpy.typing import NDArray
 from PySide6 import QtCore, QtWidgets
 
-from dresscapture.session.annotations import OUTCOMES
+from dresscapture.session.annotations import Annotation, load_annotation
 from dresscapture.session.index import SessionEntry
 from dresscapture.session.reader import Event, Session, read_session
 from dresscapture.session.records import EventKind
 from dresscapture.session.store import Listing, SessionFilter, SessionStore
+from ui.annotation_form import AnnotationForm
 from ui.session_curves import SessionCurves
 from ui.session_table import SessionTableModel
 from ui.tasks import Report, Task, Work, describe_error
@@ -32,7 +33,6 @@ _MARKED = {
     EventKind.PATH_STARTED.value,
     EventKind.STOP_BUTTON.value,
 }
-_OUTCOME_LABELS = {"success": "success", "partial": "partial", "fell_off": "fell off"}
 
 
 def session_spherical(session: Session) -> tuple[FloatArray, FloatArray]:
@@ -61,84 +61,6 @@ def _event_label(event: Event) -> str:
     if event.kind == EventKind.KEYPOINT_CAPTURED.value:
         return event.message or "keypoint"
     return _EVENT_LABELS.get(event.kind, event.kind.replace("_", " "))
-
-
-class AnnotationForm(QtWidgets.QGroupBox):
-    """Outcome, effectiveness, notes and kept/discarded of one session."""
-
-    save_requested = QtCore.Signal()
-    discard_requested = QtCore.Signal()
-    restore_requested = QtCore.Signal()
-
-    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
-        super().__init__("Annotation", parent)
-        self.outcome = QtWidgets.QComboBox()
-        self.outcome.addItem("not set", None)
-        for value in OUTCOMES:
-            self.outcome.addItem(_OUTCOME_LABELS[value], value)
-        self.effectiveness = QtWidgets.QDoubleSpinBox()
-        self.effectiveness.setRange(-1.0, 200.0)  # -1 is the "not set" value
-        self.effectiveness.setSpecialValueText("not set")
-        self.effectiveness.setDecimals(1)
-        self.effectiveness.setSuffix(" %")
-        self.effectiveness.setValue(-1.0)
-        self.source = QtWidgets.QLabel("")
-        self.source.setObjectName("hint")
-        self.notes = QtWidgets.QPlainTextEdit()
-        self.notes.setPlaceholderText("notes about this trial")
-        self.notes.setMaximumHeight(70)
-        self.state = QtWidgets.QLabel("")
-        self.save_button = QtWidgets.QPushButton("Save annotation")
-        self.save_button.setObjectName("primaryButton")
-        self.save_button.clicked.connect(self.save_requested)
-        self.discard_button = QtWidgets.QPushButton("Discard")
-        self.discard_button.clicked.connect(self.discard_requested)
-        self.restore_button = QtWidgets.QPushButton("Restore")
-        self.restore_button.clicked.connect(self.restore_requested)
-        form = QtWidgets.QFormLayout()
-        form.addRow("outcome", self.outcome)
-        effect_row = QtWidgets.QHBoxLayout()
-        effect_row.addWidget(self.effectiveness)
-        effect_row.addWidget(self.source, 1)
-        form.addRow("dressing effectiveness", effect_row)
-        form.addRow("notes", self.notes)
-        form.addRow("status", self.state)
-        buttons = QtWidgets.QHBoxLayout()
-        buttons.addWidget(self.save_button)
-        buttons.addWidget(self.discard_button)
-        buttons.addWidget(self.restore_button)
-        layout = QtWidgets.QVBoxLayout(self)
-        layout.addLayout(form)
-        layout.addLayout(buttons)
-        layout.addStretch(1)
-        self.show_entry(None)
-
-    def show_entry(self, entry: SessionEntry | None) -> None:
-        usable = entry is not None and entry.broken is None
-        for widget in (self.outcome, self.effectiveness, self.notes, self.save_button):
-            widget.setEnabled(usable)
-        if entry is None or not usable:
-            self.discard_button.setEnabled(False)
-            self.restore_button.setEnabled(False)
-            self.state.setText("" if entry is None else f"broken: {entry.problem}")
-            return
-        self.outcome.setCurrentIndex(max(0, self.outcome.findData(entry.outcome)))
-        value = entry.effectiveness
-        self.effectiveness.setValue(-1.0 if value is None else 100.0 * value)
-        self.notes.setPlainText(entry.notes)
-        self.state.setText("kept for training" if entry.kept else "discarded (not trained on)")
-        self.discard_button.setEnabled(entry.kept)
-        self.restore_button.setEnabled(not entry.kept)
-
-    def values(self) -> dict[str, object]:
-        """The form as keyword arguments of :meth:`SessionStore.annotate`."""
-        percent = self.effectiveness.value()
-        effectiveness = None if percent <= self.effectiveness.minimum() else percent / 100.0
-        return {
-            "outcome": self.outcome.currentData(),
-            "effectiveness": effectiveness,
-            "notes": self.notes.toPlainText(),
-        }
 
 
 class SessionBrowser(QtWidgets.QWidget):
@@ -334,14 +256,18 @@ class SessionBrowser(QtWidgets.QWidget):
             return
         self.curves_title.setText(f"Reading {entry.session_id}…")
 
-        def work(report: Report, cancel: threading.Event) -> Session:
-            return read_session(store.path_of(entry.session_id))
+        def work(report: Report, cancel: threading.Event) -> tuple[Session, Annotation]:
+            path = store.path_of(entry.session_id)
+            return read_session(path), load_annotation(path)
 
         self._run("read session", work, self._show_session)
 
-    def _show_session(self, session: Session) -> None:
+    def _show_session(self, opened: tuple[Session, Annotation]) -> None:
+        session, annotation = opened
         self.session = session
         summary = session.summary
+        if (selected := self.selected_entry()) and selected.session_id == summary.session_id:
+            self.annotation.show_source(summary.session_id, annotation.effectiveness_source)
         try:
             times, spherical = session_spherical(session)
         except ValueError as error:
@@ -367,11 +293,13 @@ class SessionBrowser(QtWidgets.QWidget):
         entry = self.selected_entry()
         if entry is None or self._store is None:
             return
+        values = self.annotation.values()
         try:
-            self._store.annotate(entry.session_id, by=self._operator, **self.annotation.values())  # type: ignore[arg-type]
+            annotation = self._store.annotate(entry.session_id, by=self._operator, **values)  # type: ignore[arg-type]
         except Exception as error:
             self.failed.emit(f"Could not annotate {entry.session_id}: {describe_error(error)}")
             return
+        self.annotation.show_source(entry.session_id, annotation.effectiveness_source)
         self.refresh()
 
     def _set_kept(self, kept: bool) -> None:

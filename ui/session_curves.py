@@ -78,7 +78,7 @@ class SessionCurves(QtWidgets.QWidget):
                     labelOpts={
                         "position": 0.96,
                         "color": "#7b1fa2",
-                        "anchors": [(0, 0), (0, 0)],
+                        "anchors": [(0, 0), (1, 0)],  # left of the line near the right edge
                         "fill": (255, 255, 255, 200),
                     },
                 )
@@ -109,9 +109,8 @@ class SessionCurves(QtWidgets.QWidget):
         self._values = np.asarray(spherical, dtype=np.float64)
         for row, panel in enumerate(PANELS):
             for arm in range(2):
-                self.curves[2 * row + arm].setData(
-                    self._times, self._values[:, arm, panel.column] * panel.scale
-                )
+                y = self._values[:, arm, panel.column] * panel.scale
+                self.curves[2 * row + arm].setData(self._times, y, connect=panel.connect(y))
         for plot in self.plots:
             plot.enableAutoRange()
         self.set_cursor(float(self._times[0]) if self._times.size else 0.0)

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from PySide6 import QtCore, QtGui
 
+from dresscapture.metrics import as_percent
 from dresscapture.session.index import SessionEntry
 
 
@@ -27,12 +28,18 @@ def _psi(entry: SessionEntry) -> str:
 
 
 def _effectiveness(entry: SessionEntry) -> str:
-    return "" if entry.effectiveness is None else f"{100 * entry.effectiveness:.1f} %"
+    return "" if entry.effectiveness is None else as_percent(entry.effectiveness)
 
 
 def _duration(entry: SessionEntry) -> str:
     return "" if entry.duration is None else f"{entry.duration:.1f}"
 
+
+#: What the effectiveness column means (the metric is not clipped).
+EFFECTIVENESS_HELP = (
+    "Dressing effectiveness: how far up the arm the armscye got — 0 % at the elbow, 100 % at "
+    "the shoulder; above 100 % it was pulled past the shoulder."
+)
 
 _OUTCOME_TEXT = {"success": "success", "partial": "partial", "fell_off": "fell off"}
 
@@ -99,6 +106,8 @@ class SessionTableModel(QtCore.QAbstractTableModel):
             and orientation == QtCore.Qt.Orientation.Horizontal
         ):
             return COLUMNS[section][0]
+        if role == QtCore.Qt.ItemDataRole.ToolTipRole and COLUMNS[section][0] == "effectiveness":
+            return EFFECTIVENESS_HELP
         return None
 
     def data(

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyqtgraph as pg
+from numpy.typing import NDArray
 
 from ui import style
 
@@ -25,11 +26,23 @@ class Panel:
     """From SI (m, rad) to :attr:`unit`."""
     initial: tuple[float, float]
     """Value range shown before any data, in :attr:`unit`."""
+    wraps: bool = False
+    """An angle in (-180°, 180°]: a jump across ±180° is drawn as a break, not a line."""
+
+    def connect(self, y: NDArray[np.float64]) -> str | NDArray[np.bool_]:
+        """The ``connect`` argument of pyqtgraph's ``setData`` for values ``y`` (shown units):
+        which consecutive points a line joins."""
+        if not self.wraps or y.size < 2:
+            return "auto"
+        joined = np.abs(np.diff(y)) < 180.0
+        if joined.all():
+            return "auto"
+        return np.append(joined, False)
 
 
 #: φ, r, θ from top to bottom (the order of the paper's figures).
 PANELS = (
-    Panel("φ  azimuth", 2, "deg", 180.0 / np.pi, (-120.0, 120.0)),
+    Panel("φ  azimuth", 2, "deg", 180.0 / np.pi, (-120.0, 120.0), wraps=True),
     Panel("r  radius", 0, "cm", 100.0, (0.0, 40.0)),
     Panel("θ  polar angle", 1, "deg", 180.0 / np.pi, (0.0, 180.0)),
 )

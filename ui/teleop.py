@@ -7,7 +7,8 @@ command and never runs more than :data:`MAX_LEAD` ahead of the measured end effe
 releasing a key stops the arm where it is instead of where the target wandered to.
 
 Keys (shown in the window): arrows move in x / y (world), Page Up / Page Down in z, Shift for
-fine steps, 1 / 2 / 3 select arm 1, arm 2 or both.
+fine steps, 1 / 2 / 3 select arm 1, arm 2 or both (G, handled by the record page, works the
+selected arms' grippers).
 """
 
 from __future__ import annotations
@@ -19,7 +20,9 @@ import numpy as np
 from numpy.typing import NDArray
 from PySide6 import QtCore
 
-from dresscapture.robots.base import RobotState
+from dresscapture.robots.base import Backend, Gripper, RobotState
+from ui.style import ARM_NAMES
+from ui.tasks import Report, Task
 
 FloatArray = NDArray[np.float64]
 
@@ -45,7 +48,8 @@ _ARM_KEYS: dict[int, tuple[int, ...]] = {
 
 HELP = (
     "Teleoperation: ↑ ↓ ← → move in x / y, PgUp / PgDn in z, hold Shift for fine steps, "
-    "1 / 2 / 3 select arm 1 / arm 2 / both; Shift-drag in the 3-D view moves in the view plane."
+    "1 / 2 / 3 select arm 1 / arm 2 / both, G grasps / releases the garment; Shift-drag in the "
+    "3-D view moves in the view plane."
 )
 
 
@@ -131,3 +135,62 @@ class Teleop:
             self._targets[arm] = target
             targets[arm] = target
         return targets
+
+
+class Grippers(QtCore.QObject):
+    """The teleoperated arms' grippers on key G: grasp, or release when all selected arms hold.
+
+    A gripper takes a moment to close, so the backend is called off the GUI thread;
+    :attr:`changed` then says for each arm whether it holds the garment.
+    """
+
+    changed = QtCore.Signal(str)
+    failed = QtCore.Signal(str)
+
+    def __init__(self, parent: QtCore.QObject | None = None) -> None:
+        super().__init__(parent)
+        self.holding: dict[int, bool] = {}
+        """Arm -> its gripper holds the garment (as far as this app commanded it)."""
+        self._task: Task | None = None
+
+    def reset(self, holding: dict[int, bool]) -> None:
+        """What the grippers hold at the start of a recording."""
+        self.holding = dict(holding)
+
+    @property
+    def busy(self) -> bool:
+        return self._task is not None
+
+    def toggle(self, backend: Backend, arms: tuple[int, ...]) -> None:
+        if self._task is not None:
+            return
+        grasp = not all(self.holding.get(arm, False) for arm in arms)
+        command = Gripper.GRASP if grasp else Gripper.OPEN
+
+        def work(report: Report, cancel: threading.Event) -> list[bool]:
+            return [backend.gripper(arm, command) for arm in arms]
+
+        def done(results: list[bool]) -> None:
+            self._task = None
+            lines = []
+            for arm, ok in zip(arms, results, strict=True):
+                self.holding[arm] = grasp and ok
+                name = ARM_NAMES[arm]
+                if not grasp:
+                    lines.append(f"{name} released")
+                elif ok:
+                    lines.append(f"{name} holds the garment")
+                else:
+                    lines.append(f"{name} closed on nothing: bring it to the garment's edge")
+            self.changed.emit("; ".join(lines))
+
+        def failed(message: str) -> None:
+            self._task = None
+            self.failed.emit(f"The gripper did not move: {message}")
+
+        task = Task("gripper", work, self)
+        task.done.connect(done)
+        task.failed.connect(failed)
+        self._task = task
+        self.changed.emit("grasping…" if grasp else "releasing…")
+        task.start()

@@ -63,8 +63,20 @@ class Driver:
             self.app.processEvents()
             time.sleep(0.005)
 
+    def _scenes_fit(self) -> bool:
+        """Whether each visible 3-D view shows a frame of its own shape (it is remade after
+        the view's size settles)."""
+        for scene in (self.window.record.scene, self.window.replay.scene):
+            width, height = scene.frame_size
+            if not (scene.isVisible() and scene.frames_shown and height):
+                continue
+            if abs(width / height - scene.width() / scene.height()) > 0.03 * width / height:
+                return False
+        return True
+
     def shot(self, name: str) -> Path:
         self.pump(0.5)
+        self.until(self._scenes_fit, 30, "the 3-D view to fit its new size")
         path = self.out / f"{name}.png"
         self.window.grab().save(str(path))
         print(f"wrote {path}")

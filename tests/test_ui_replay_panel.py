@@ -1,0 +1,73 @@
+"""The replay page on the MuJoCo twin: preview over the demonstrations, then a replay the
+operator stops with Esc — the arms halt, the page says so and the trial's session records it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PySide6 import QtCore, QtGui
+
+from dresscapture.metrics import as_percent
+from dresscapture.policy import BimanualPolicy
+from dresscapture.robots.sim import SimBackend, SimConfig
+from dresscapture.session.reader import read_session
+from dresscapture.session.records import EndReason, Garment, TrialInfo
+from dresscapture.session.store import SessionStore
+from dresscapture.synthetic import synthetic_demonstrations
+from ui import style
+from ui.replay_panel import ReplayPanel
+from ui.replay_runner import ReplayRunner
+
+DEMOS = synthetic_demonstrations((125.0, 135.0, 145.0), seed=2)
+
+
+@pytest.fixture(scope="module")
+def policy():
+    return BimanualPolicy.train(DEMOS, seed=0)
+
+
+@pytest.fixture
+def panel(qtbot, tmp_path, policy):
+    style.configure_pyqtgraph()
+    robot = SimBackend(SimConfig.posture(135.0, realtime=False, seed=0))
+    robot.connect()
+    store = SessionStore(tmp_path)
+    trial = TrialInfo(garment=Garment(kind="tight", armscye_circumference=0.45), kind="replay")
+    widget = ReplayPanel(ReplayRunner(robot, policy, DEMOS, lambda: None, store, lambda: trial))
+    qtbot.addWidget(widget)
+    widget.resize(1400, 900)
+    widget.show()
+    yield widget
+    widget.stop()
+    widget.wait()
+    robot.close()
+
+
+def _key(panel, key):
+    event = QtGui.QKeyEvent(QtCore.QEvent.Type.KeyPress, key, QtCore.Qt.KeyboardModifier.NoModifier)
+    return panel.handle_key(event)
+
+
+def test_preview_then_esc_stops_the_replay_and_the_session_says_so(qtbot, panel):
+    assert not _key(panel, QtCore.Qt.Key.Key_Escape)  # nothing runs: the key is not taken
+    preview = panel.make_preview()
+    assert preview is not None and preview.path.n_arms == 2
+    assert panel.plots.demo_counts == [len(DEMOS)] * 5  # the path drawn over every demo
+    x, _ = panel.plots.mean_curves[0].getData()
+    np.testing.assert_allclose(x, np.rad2deg(preview.path.spherical[0, :, 2]))
+    assert panel.posture.text().startswith("previewed for ψ = 135.")
+
+    with qtbot.waitSignal(panel.finished, timeout=120_000) as finished:
+        panel.run_button.click()
+        assert panel.stop_button.isEnabled() and not panel.run_button.isEnabled()
+        qtbot.waitUntil(lambda: panel.state.text().startswith("replaying"), timeout=60_000)
+        qtbot.wait(300)  # the arms are moving
+        assert _key(panel, QtCore.Qt.Key.Key_Escape)
+    trial = finished.args[0]
+    assert trial.replay.reason.value == "stopped"  # the replay's own end reason
+    assert panel.state.text() == f"stopped: {trial.replay.message}"
+    assert panel.effectiveness.text() == as_percent(trial.effectiveness)  # measured anyway
+    assert not panel.stop_button.isEnabled() and panel.run_button.isEnabled()
+    session = read_session(panel.runner.store.path_of(trial.session_id))
+    assert session.summary.ended is EndReason.STOPPED
+    assert session.summary.trial.kind == "replay" and len(session.arms[0]) > 0

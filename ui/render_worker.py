@@ -1,0 +1,165 @@
+"""Rendering the twin off the GUI thread: a worker thread makes frames of a requested size.
+
+A :class:`RenderWorker` thread creates the renderer (an OSMesa/EGL context belongs to the thread
+that made it), renders at most ``max_fps`` frames a second into a ``QImage`` and hands each frame
+to the GUI thread through a queued signal. A new frame size (the view was resized) remakes the
+renderer before the next frame. :func:`render_size` picks the size for a view: its aspect ratio
+within a fixed pixel budget, so a wide view is filled at the same frame rate.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from PySide6 import QtCore, QtGui
+
+from dresscapture.sim.render import OrbitCamera
+
+_log = logging.getLogger(__name__)
+
+#: Pixels rendered per frame at most (software rendering: the frame rate falls with the count).
+PIXEL_BUDGET = 640 * 480
+#: Largest frame the twin's offscreen buffer holds (:mod:`dresscapture.sim.scene`), pixels.
+MAX_RENDER_SIZE = (1280, 960)
+
+
+def render_size(view_width: int, view_height: int, budget: int = PIXEL_BUDGET) -> tuple[int, int]:
+    """The frame size (width, height) in pixels for a view: the view's aspect ratio, at most
+    ``budget`` pixels, never more than the view shows nor :data:`MAX_RENDER_SIZE`."""
+    w, h = max(view_width, 16), max(view_height, 16)
+    scale = min(1.0, (budget / (w * h)) ** 0.5, MAX_RENDER_SIZE[0] / w, MAX_RENDER_SIZE[1] / h)
+    return max(16, round(w * scale)), max(16, round(h * scale))
+
+
+class FrameRenderer(Protocol):
+    """What the worker renders with; made by a factory *inside* the worker thread."""
+
+    def render(self, camera: OrbitCamera) -> NDArray[np.uint8]:
+        """One RGB frame, shape (H, W, 3)."""
+        ...
+
+    def close(self) -> None:
+        """Free the GL context (called in the worker thread)."""
+        ...
+
+
+#: Makes a renderer of frames ``(width, height)`` pixels (called in the worker thread).
+RendererFactory = Callable[[int, int], FrameRenderer]
+
+
+class RenderWorker(QtCore.QObject):
+    """Renders frames in its own thread until :meth:`stop`.
+
+    A plain Python thread (not a ``QThread``, whose wrapper must not be released by the thread it
+    runs) with signals queued to the GUI thread.
+    """
+
+    frame = QtCore.Signal(QtGui.QImage, float)  # image, achieved frames per second
+    failed = QtCore.Signal(str)
+
+    def __init__(
+        self, factory: RendererFactory, max_fps: float = 30.0, size: tuple[int, int] = (640, 480)
+    ) -> None:
+        super().__init__()
+        self._factory = factory
+        self._size = size
+        self._period = 1.0 / max_fps
+        self._camera = OrbitCamera()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._running = threading.Event()
+        self._running.set()
+        self._thread = threading.Thread(target=self.run, name="scene-render", daemon=True)
+        self.frames = 0
+
+    @property
+    def camera(self) -> OrbitCamera:
+        with self._lock:
+            return self._camera
+
+    @camera.setter
+    def camera(self, camera: OrbitCamera) -> None:
+        with self._lock:
+            self._camera = camera
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """The frame size asked for, pixels (the renderer is remade before the next frame)."""
+        with self._lock:
+            return self._size
+
+    def set_size(self, size: tuple[int, int]) -> None:
+        with self._lock:
+            self._size = size
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def set_paused(self, paused: bool) -> None:
+        if paused:
+            self._running.clear()
+        else:
+            self._running.set()
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Ask the thread to end and wait for it (the renderer is closed in the thread)."""
+        self._stop.set()
+        self._running.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                _log.warning("the render thread did not stop within %.1f s", timeout_s)
+
+    def _make(self, size: tuple[int, int]) -> FrameRenderer | None:
+        try:
+            return self._factory(*size)
+        except Exception as error:  # shown to the operator, not swallowed
+            _log.exception("could not create the scene renderer")
+            self.failed.emit(f"The 3-D view could not start: {error}")
+            return None
+
+    def run(self) -> None:
+        made = self.size
+        renderer = self._make(made)
+        if renderer is None:
+            return
+        try:
+            fps = 0.0
+            last = time.perf_counter()
+            while not self._stop.is_set():
+                self._running.wait()
+                if self._stop.is_set():
+                    break
+                start = time.perf_counter()
+                if self.size != made:  # the view's shape changed: frames of its aspect
+                    renderer.close()
+                    made = self.size
+                    renderer = self._make(made)
+                    if renderer is None:
+                        return
+                rgb = np.ascontiguousarray(renderer.render(self.camera))
+                height, width, _ = rgb.shape
+                image = QtGui.QImage(
+                    rgb.data, width, height, 3 * width, QtGui.QImage.Format.Format_RGB888
+                ).copy()
+                now = time.perf_counter()
+                dt = now - last
+                last = now
+                fps = 1.0 / dt if fps == 0.0 else 0.9 * fps + 0.1 / max(dt, 1e-6)
+                self.frames += 1
+                self.frame.emit(image, fps)
+                remaining = self._period - (time.perf_counter() - start)
+                if remaining > 0:
+                    self._stop.wait(remaining)
+        except Exception as error:
+            _log.exception("the scene renderer failed")
+            self.failed.emit(f"The 3-D view stopped: {error}")
+        finally:
+            if renderer is not None:
+                renderer.close()
