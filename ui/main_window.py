@@ -76,6 +76,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.setStatusBar(self.status)
         self.status.set_store(config.store)
         self.status.set_backend(None, connected=False)
+        self.status.show_choice(config.backend.kind)
+        self.status.backend_requested.connect(self.set_backend_kind)
 
         central = QtWidgets.QWidget()
         layout = QtWidgets.QVBoxLayout(central)
@@ -170,6 +172,19 @@ class MainWindow(QtWidgets.QMainWindow):
         self._close_backend()
         self.record.forget_keypoints()
         self.config = replace(self.config, backend=replace(self.config.backend, psi_deg=psi_deg))
+        self._connect(self.config.backend)
+
+    def set_backend_kind(self, kind: str) -> None:
+        """Connect another backend (``"sim"``, ``"real"``, ``"synthetic"``), closing this one."""
+        if kind == self.config.backend.kind and (self.backend or self._connecting):
+            return
+        if self.record.link.recording or self.replay.running:
+            self.status.show_choice(self.config.backend.kind)
+            self.errors.show_error("Stop the recording or replay before changing the backend.")
+            return
+        self._close_backend()
+        self.record.forget_keypoints()
+        self.config = replace(self.config, backend=replace(self.config.backend, kind=kind))  # type: ignore[arg-type]
         self._connect(self.config.backend)
 
     def set_twin_garment(self, garment: str) -> None:

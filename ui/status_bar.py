@@ -1,4 +1,5 @@
-"""The backend status bar: connection, control rate, dropped samples, disk space, session store."""
+"""The backend status bar: the backend chooser, connection, control rate, dropped samples, disk
+space, session store."""
 
 from __future__ import annotations
 
@@ -21,12 +22,35 @@ def _format_bytes(n: float) -> str:
     raise AssertionError("unreachable")
 
 
+#: The backends an operator can choose: (kind, name shown, what it is).
+BACKENDS = (
+    ("sim", "MuJoCo twin", "the simulated pair of FR3 arms, the person and the garment"),
+    ("real", "FR3 pair", "the two real arms of the robot file (--robots, default robots.json)"),
+    ("synthetic", "synthetic", "a scripted test backend without physics or 3-D view"),
+)
+
+
 class BackendStatusBar(QtWidgets.QStatusBar):
-    """Permanent labels at the bottom of the window; each setter updates one of them."""
+    """Permanent labels at the bottom of the window; each setter updates one of them. The
+    backend chooser emits :attr:`backend_requested` when the operator picks another one."""
+
+    backend_requested = QtCore.Signal(str)  # "sim", "real" or "synthetic"
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.setSizeGripEnabled(False)
+        self.choice = QtWidgets.QComboBox()
+        for kind, name, about in BACKENDS:
+            self.choice.addItem(name, kind)
+            self.choice.setItemData(
+                self.choice.count() - 1, about, QtCore.Qt.ItemDataRole.ToolTipRole
+            )
+        self.choice.setToolTip("the backend to record from and replay on")
+        self.choice.activated.connect(
+            lambda i: self.backend_requested.emit(self.choice.itemData(i))
+        )
+        self.addPermanentWidget(QtWidgets.QLabel("backend"))
+        self.addPermanentWidget(self.choice)
         self.connection = QtWidgets.QLabel("no backend")
         self.rate = QtWidgets.QLabel("control rate —")
         self.dropped = QtWidgets.QLabel("dropped —")
@@ -55,6 +79,10 @@ class BackendStatusBar(QtWidgets.QStatusBar):
         self._show_connection()
         self._nominal_hz = info.control_rate_hz
         self.rate.setText(f"control rate {info.control_rate_hz:.0f} Hz (nominal)")
+
+    def show_choice(self, kind: str) -> None:
+        """Select ``kind`` in the chooser (without asking for it)."""
+        self.choice.setCurrentIndex(max(0, self.choice.findData(kind)))
 
     def set_connected(self, connected: bool) -> None:
         """Update only the connection state (the rate shown is kept)."""

@@ -1,0 +1,60 @@
+"""The main window: the backend is chosen in the window, and not while something records."""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+
+from ui.app import make_application
+from ui.backends import BackendChoice
+from ui.main_window import AppConfig, MainWindow
+
+
+@pytest.fixture
+def window(qtbot, tmp_path):
+    before = sys.getswitchinterval()
+    make_application()
+    config = AppConfig(
+        backend=BackendChoice(kind="synthetic"), store=tmp_path, warm_up_training=False
+    )
+    widget = MainWindow(config)
+    qtbot.addWidget(widget)
+    widget.show()
+    widget.start()
+    qtbot.waitUntil(lambda: widget.backend is not None, timeout=30_000)
+    yield widget
+    widget.close()
+    sys.setswitchinterval(before)
+
+
+def _choose(window, kind):
+    choice = window.status.choice
+    index = choice.findData(kind)
+    choice.setCurrentIndex(index)
+    choice.activated.emit(index)  # as a click on the item does
+
+
+def test_the_backend_chooser_connects_the_twin(qtbot, window):
+    assert window.status.choice.currentData() == "synthetic"
+    assert window.status.connection.text() == "● synthetic connected"
+    assert window.record.scene.frames_shown == 0  # the synthetic backend has no 3-D view
+    _choose(window, "sim")
+    qtbot.waitUntil(
+        lambda: window.backend is not None and window.backend.info.kind == "sim", timeout=60_000
+    )
+    assert window.status.connection.text() == "● MuJoCo twin connected"
+    assert window.config.backend.kind == "sim"
+    qtbot.waitUntil(lambda: window.record.scene.frames_shown >= 1, timeout=60_000)
+
+
+def test_the_backend_stays_while_recording(qtbot, window):
+    window.record.panel.teleop.setChecked(True)
+    with qtbot.waitSignal(window.record.link.started, timeout=30_000):
+        window.record.panel.start_button.click()
+    backend = window.backend
+    _choose(window, "sim")
+    assert window.backend is backend and window.record.link.recording
+    assert window.status.choice.currentData() == "synthetic"  # the choice went back
+    assert window.errors.isVisible()
+    assert "Stop the recording" in window.errors.message
