@@ -147,3 +147,29 @@ def test_a_measured_effectiveness_stays_measured_when_other_fields_are_saved(
     assert (
         annotation.effectiveness_source == "typed" and form.source.text() == "typed by an operator"
     )
+
+
+def test_a_file_cut_by_a_crash_is_recovered_into_a_new_session(qtbot, browser, recorded):
+    store, _ = recorded
+    broken = "20000101T000000Z-broken.mcap"  # the first third of a real recording
+    _listed(qtbot, browser)
+    browser.select(broken)
+    form = browser.annotation
+    assert form.recover_button.isVisible() and not form.save_button.isEnabled()
+    assert form.state.text().startswith("broken: ")
+    with qtbot.waitSignal(browser.listed, timeout=30_000):
+        form.recover_button.click()
+    assert browser.notice.text().startswith(f"Recovered: {broken} -> ")
+    recovered = store.root / "20000101T000000Z-broken-recovered.mcap"
+    session = read_session(recovered)
+    assert session.summary.recovery is not None and len(session.arms[0]) > 0
+    entries = {e.file: e for e in store.entries()}
+    assert entries[broken].discarded  # left out of training, still on disk
+    assert entries[recovered.name].broken is None
+    assert browser.selected_entry().file == recovered.name  # the new session is shown
+    qtbot.waitUntil(
+        lambda: browser.curves.point_counts()[0] == len(session.arms[0]), timeout=20_000
+    )
+    assert (
+        browser.model.index(browser.model.row_of(recovered.name), 0).data().endswith("(recovered)")
+    )

@@ -10,6 +10,9 @@ from PySide6 import QtCore, QtWidgets
 from dresscapture.session.annotations import OUTCOMES
 from dresscapture.session.index import SessionEntry
 
+#: Broken files whose complete chunks can be rebuilt into a new session (a killed writer, a
+#: cut or damaged file).
+RECOVERABLE = ("truncated", "corrupt")
 _SOURCE_TEXT = {"measured": "measured by the twin", "typed": "typed by an operator"}
 _OUTCOME_LABELS = {"success": "success", "partial": "partial", "fell_off": "fell off"}
 
@@ -20,6 +23,7 @@ class AnnotationForm(QtWidgets.QGroupBox):
     save_requested = QtCore.Signal()
     discard_requested = QtCore.Signal()
     restore_requested = QtCore.Signal()
+    recover_requested = QtCore.Signal()
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__("Annotation", parent)
@@ -46,6 +50,12 @@ class AnnotationForm(QtWidgets.QGroupBox):
         self.discard_button.clicked.connect(self.discard_requested)
         self.restore_button = QtWidgets.QPushButton("Restore")
         self.restore_button.clicked.connect(self.restore_requested)
+        self.recover_button = QtWidgets.QPushButton("Recover")
+        self.recover_button.setToolTip(
+            "rebuild the file's complete chunks into a new session (dresscapture sessions "
+            "recover); the broken file is discarded, not deleted"
+        )
+        self.recover_button.clicked.connect(self.recover_requested)
         form = QtWidgets.QFormLayout()
         form.addRow("outcome", self.outcome)
         effect_row = QtWidgets.QHBoxLayout()
@@ -58,6 +68,7 @@ class AnnotationForm(QtWidgets.QGroupBox):
         buttons.addWidget(self.save_button)
         buttons.addWidget(self.discard_button)
         buttons.addWidget(self.restore_button)
+        buttons.addWidget(self.recover_button)
         layout = QtWidgets.QVBoxLayout(self)
         layout.addLayout(form)
         layout.addLayout(buttons)
@@ -70,10 +81,12 @@ class AnnotationForm(QtWidgets.QGroupBox):
         usable = entry is not None and entry.broken is None
         for widget in (self.outcome, self.effectiveness, self.notes, self.save_button):
             widget.setEnabled(usable)
+        self.recover_button.setVisible(entry is not None and entry.broken in RECOVERABLE)
         if entry is None or not usable:
             self.discard_button.setEnabled(False)
             self.restore_button.setEnabled(False)
             self.state.setText("" if entry is None else f"broken: {entry.problem}")
+            self.state.setWordWrap(True)
             return
         self.outcome.setCurrentIndex(max(0, self.outcome.findData(entry.outcome)))
         value = entry.effectiveness

@@ -18,8 +18,9 @@ from dresscapture.session.annotations import Annotation, load_annotation
 from dresscapture.session.index import SessionEntry
 from dresscapture.session.reader import Event, Session, read_session
 from dresscapture.session.records import EventKind
+from dresscapture.session.recover import RecoveryReport, recover_session
 from dresscapture.session.store import Listing, SessionFilter, SessionStore
-from ui.annotation_form import AnnotationForm
+from ui.annotation_form import RECOVERABLE, AnnotationForm
 from ui.session_curves import SessionCurves
 from ui.session_table import SessionTableModel
 from ui.tasks import Report, Task, Work, describe_error
@@ -82,6 +83,8 @@ class SessionBrowser(QtWidgets.QWidget):
         self._tasks: set[Task] = set()
         self._listing_generation = 0
         self.session: Session | None = None
+        self._opened = ""  # file whose curves are shown (or being read)
+        self._select_after_listing = ""
 
         self.garment = QtWidgets.QComboBox()
         for label, value in (("any garment", None), ("tight", "tight"), ("loose", "loose")):
@@ -104,6 +107,8 @@ class SessionBrowser(QtWidgets.QWidget):
             box.editingFinished.connect(self.refresh)
         self.count = QtWidgets.QLabel("")
         self.count.setObjectName("hint")
+        self.notice = QtWidgets.QLabel("")  # the outcome of the last recovery
+        self.notice.setWordWrap(True)
 
         self.model = SessionTableModel(self)
         proxy = QtCore.QSortFilterProxyModel(self)
@@ -127,6 +132,7 @@ class SessionBrowser(QtWidgets.QWidget):
         self.annotation.save_requested.connect(self.save_annotation)
         self.annotation.discard_requested.connect(lambda: self._set_kept(False))
         self.annotation.restore_requested.connect(lambda: self._set_kept(True))
+        self.annotation.recover_requested.connect(self.recover)
 
         filters = QtWidgets.QHBoxLayout()
         filters.addWidget(self.garment)
@@ -136,7 +142,8 @@ class SessionBrowser(QtWidgets.QWidget):
         filters.addWidget(QtWidgets.QLabel("to"))
         filters.addWidget(self.psi_max)
         filters.addWidget(self.refresh_button)
-        filters.addWidget(self.count, 1)
+        filters.addWidget(self.count)
+        filters.addWidget(self.notice, 1)
         detail = QtWidgets.QWidget()
         detail_layout = QtWidgets.QHBoxLayout(detail)
         detail_layout.setContentsMargins(0, 0, 0, 0)
@@ -218,7 +225,10 @@ class SessionBrowser(QtWidgets.QWidget):
         broken = f", {n_broken} broken (red)" if n_broken else ""
         self.count.setText(f"{len(listing.sessions)} sessions{broken}")
         if selected is not None:
-            self.select(selected.session_id)
+            self.select(selected.file)
+        if self._select_after_listing:
+            self.select(self._select_after_listing)
+            self._select_after_listing = ""
         self.listed.emit(len(listing.sessions))
 
     def selected_entry(self) -> SessionEntry | None:
@@ -227,9 +237,9 @@ class SessionBrowser(QtWidgets.QWidget):
             return None
         return self.model.entry(self.proxy.mapToSource(index).row())
 
-    def select(self, session_id: str) -> bool:
-        """Select (and open) a session by id; False if it is not listed."""
-        row = self.model.row_of(session_id)
+    def select(self, ref: str) -> bool:
+        """Select (and open) a session by file name or id; False if it is not listed."""
+        row = self.model.row_of(ref)
         if row is None:
             return False
         index = self.proxy.mapFromSource(self.model.index(row, 0))
@@ -245,7 +255,7 @@ class SessionBrowser(QtWidgets.QWidget):
         self.annotation.show_entry(entry)
         if entry is None or entry.broken is not None:
             return
-        if self.session is not None and self.session.summary.session_id == entry.session_id:
+        if self._opened == entry.file:
             return
         self.open(entry)
 
@@ -257,9 +267,10 @@ class SessionBrowser(QtWidgets.QWidget):
         self.curves_title.setText(f"Reading {entry.session_id}…")
 
         def work(report: Report, cancel: threading.Event) -> tuple[Session, Annotation]:
-            path = store.path_of(entry.session_id)
+            path = store.path_of(entry.file)
             return read_session(path), load_annotation(path)
 
+        self._opened = entry.file
         self._run("read session", work, self._show_session)
 
     def _show_session(self, opened: tuple[Session, Annotation]) -> None:
@@ -295,7 +306,7 @@ class SessionBrowser(QtWidgets.QWidget):
             return
         values = self.annotation.values()
         try:
-            annotation = self._store.annotate(entry.session_id, by=self._operator, **values)  # type: ignore[arg-type]
+            annotation = self._store.annotate(entry.file, by=self._operator, **values)  # type: ignore[arg-type]
         except Exception as error:
             self.failed.emit(f"Could not annotate {entry.session_id}: {describe_error(error)}")
             return
@@ -308,13 +319,36 @@ class SessionBrowser(QtWidgets.QWidget):
             return
         try:
             if kept:
-                self._store.restore(entry.session_id, by=self._operator)
+                self._store.restore(entry.file, by=self._operator)
             else:
-                self._store.discard(entry.session_id, by=self._operator)
+                self._store.discard(entry.file, by=self._operator)
         except Exception as error:
             self.failed.emit(f"Could not change {entry.session_id}: {describe_error(error)}")
             return
         self.refresh()
+
+    @QtCore.Slot()
+    def recover(self) -> None:
+        """Rebuild the selected broken file into ``<name>-recovered.mcap`` (the core's
+        ``recover_session``, off the GUI thread), discard the broken one, show the new one."""
+        entry, store = self.selected_entry(), self._store
+        if entry is None or store is None or entry.broken not in RECOVERABLE:
+            return
+        source = store.root / entry.file
+        output = source.with_name(f"{source.stem}-recovered{source.suffix}")
+
+        def work(report: Report, cancel: threading.Event) -> RecoveryReport:
+            recovered = recover_session(source, output)
+            store.discard(entry.file, by=self._operator)
+            return recovered
+
+        def done(recovered: RecoveryReport) -> None:
+            self.notice.setText(f"Recovered: {recovered.summary_line()}")
+            self._select_after_listing = recovered.output.name
+            self.refresh()
+
+        self.notice.setText(f"Recovering {entry.file}…")
+        self._run("recover session", work, done)
 
     def wait(self, timeout_s: float = 10.0) -> bool:
         """Wait for listing/reading tasks (closing the window, tests)."""

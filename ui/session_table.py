@@ -45,7 +45,7 @@ _OUTCOME_TEXT = {"success": "success", "partial": "partial", "fell_off": "fell o
 
 #: (header, text of an entry, sort key of an entry)
 COLUMNS: tuple[tuple[str, Callable[[SessionEntry], str], Callable[[SessionEntry], Any]], ...] = (
-    ("session", lambda e: e.session_id, lambda e: e.session_id),
+    ("session", lambda e: e.session_id + (" (recovered)" if e.recovered else ""), lambda e: e.file),
     ("recorded", _created, lambda e: e.created_at),
     ("kind", lambda e: e.trial_kind, lambda e: e.trial_kind),
     ("garment", lambda e: e.garment, lambda e: e.garment),
@@ -83,9 +83,13 @@ class SessionTableModel(QtCore.QAbstractTableModel):
     def entry(self, row: int) -> SessionEntry:
         return self._entries[row]
 
-    def row_of(self, session_id: str) -> int | None:
+    def row_of(self, ref: str) -> int | None:
+        """The row of a file name, else of the first entry with that session id."""
         for row, entry in enumerate(self._entries):
-            if entry.session_id == session_id:
+            if entry.file == ref:
+                return row
+        for row, entry in enumerate(self._entries):
+            if entry.session_id == ref:
                 return row
         return None
 
