@@ -11,57 +11,17 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from PySide6 import QtCore, QtWidgets
 
 from dresscapture.session.annotations import Annotation, load_annotation
 from dresscapture.session.index import SessionEntry
-from dresscapture.session.reader import Event, Session, read_session
-from dresscapture.session.records import EventKind
+from dresscapture.session.reader import Session, read_session
 from dresscapture.session.recover import RecoveryReport, recover_session
 from dresscapture.session.store import Listing, SessionFilter, SessionStore
 from ui.annotation_form import RECOVERABLE, AnnotationForm
 from ui.session_curves import SessionCurves
 from ui.session_table import SessionTableModel
 from ui.tasks import Report, Task, Work, describe_error
-
-FloatArray = NDArray[np.float64]
-#: Events drawn on a session's curves.
-_MARKED = {
-    EventKind.KEYPOINT_CAPTURED.value,
-    EventKind.DEMONSTRATION_START.value,
-    EventKind.DEMONSTRATION_END.value,
-    EventKind.PATH_STARTED.value,
-    EventKind.STOP_BUTTON.value,
-}
-
-
-def session_spherical(session: Session) -> tuple[FloatArray, FloatArray]:
-    """Times since the start (N,) and r, θ, φ of both arms (N, 2, 3) in the session's frame."""
-    keypoints = session.summary.keypoints
-    if keypoints is None:
-        raise ValueError(
-            f"session {session.summary.session_id} has no arm keypoints, so φ, r and θ are not "
-            "defined for it"
-        )
-    frame = keypoints.frame
-    times = session.arms[0].time
-    spherical = np.stack([frame.to_spherical(arm.ee_position) for arm in session.arms[:2]], axis=1)
-    return times - times[0], spherical
-
-
-_EVENT_LABELS = {
-    EventKind.DEMONSTRATION_START.value: "demo start",
-    EventKind.DEMONSTRATION_END.value: "demo end",
-    EventKind.PATH_STARTED.value: "replay start",
-    EventKind.STOP_BUTTON.value: "STOP",
-}
-
-
-def _event_label(event: Event) -> str:
-    if event.kind == EventKind.KEYPOINT_CAPTURED.value:
-        return event.message or "keypoint"
-    return _EVENT_LABELS.get(event.kind, event.kind.replace("_", " "))
 
 
 class SessionBrowser(QtWidgets.QWidget):
@@ -280,23 +240,14 @@ class SessionBrowser(QtWidgets.QWidget):
         if (selected := self.selected_entry()) and selected.session_id == summary.session_id:
             self.annotation.show_source(summary.session_id, annotation.effectiveness_source)
         try:
-            times, spherical = session_spherical(session)
+            title = self.curves.show_session(session)
         except ValueError as error:
             self.curves.clear()
             self.curves.setVisible(False)
             self.curves_title.setText(str(error))
             return
-        psi = "" if summary.psi is None else f", ψ = {np.rad2deg(summary.psi):.1f}°"
-        self.curves_title.setText(
-            f"<b>{summary.session_id}</b> — {summary.trial.kind}, {summary.trial.garment.kind} "
-            f"garment{psi}, {times.size} samples over {times[-1]:.1f} s"
-        )
-        self.curves.set_series(times, spherical)
+        self.curves_title.setText(title)
         self.curves.setVisible(True)
-        start = float(session.arms[0].time[0])
-        self.curves.set_events(
-            [(e.time - start, _event_label(e)) for e in session.events if e.kind in _MARKED]
-        )
         self.opened.emit(summary.session_id)
 
     @QtCore.Slot()

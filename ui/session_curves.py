@@ -14,10 +14,50 @@ import pyqtgraph as pg
 from numpy.typing import NDArray
 from PySide6 import QtCore, QtWidgets
 
+from dresscapture.session.reader import Event, Session
+from dresscapture.session.records import EventKind
 from ui import style
 from ui.spherical_plots import PANELS, add_panels, point_counts
 
 FloatArray = NDArray[np.float64]
+
+
+#: Events drawn on a session's curves.
+_MARKED = {
+    EventKind.KEYPOINT_CAPTURED.value,
+    EventKind.DEMONSTRATION_START.value,
+    EventKind.DEMONSTRATION_END.value,
+    EventKind.PATH_STARTED.value,
+    EventKind.STOP_BUTTON.value,
+}
+
+
+def session_spherical(session: Session) -> tuple[FloatArray, FloatArray]:
+    """Times since the start (N,) and r, θ, φ of both arms (N, 2, 3) in the session's frame."""
+    keypoints = session.summary.keypoints
+    if keypoints is None:
+        raise ValueError(
+            f"session {session.summary.session_id} has no arm keypoints, so φ, r and θ are not "
+            "defined for it"
+        )
+    frame = keypoints.frame
+    times = session.arms[0].time
+    spherical = np.stack([frame.to_spherical(arm.ee_position) for arm in session.arms[:2]], axis=1)
+    return times - times[0], spherical
+
+
+_EVENT_LABELS = {
+    EventKind.DEMONSTRATION_START.value: "demo start",
+    EventKind.DEMONSTRATION_END.value: "demo end",
+    EventKind.PATH_STARTED.value: "replay start",
+    EventKind.STOP_BUTTON.value: "STOP",
+}
+
+
+def _event_label(event: Event) -> str:
+    if event.kind == EventKind.KEYPOINT_CAPTURED.value:
+        return event.message or "keypoint"
+    return _EVENT_LABELS.get(event.kind, event.kind.replace("_", " "))
 
 
 class SessionCurves(QtWidgets.QWidget):
@@ -93,6 +133,23 @@ class SessionCurves(QtWidgets.QWidget):
         for curve in self.curves:
             curve.setData([], [])
         self.readout.setText("—")
+
+    def show_session(self, session: Session) -> str:
+        """Draw a whole recording with its events; returns a title line for it (HTML).
+
+        Raises ValueError when the session has no keypoints (no φ, r, θ)."""
+        times, spherical = session_spherical(session)
+        self.set_series(times, spherical)
+        start = float(session.arms[0].time[0])
+        self.set_events(
+            [(e.time - start, _event_label(e)) for e in session.events if e.kind in _MARKED]
+        )
+        summary = session.summary
+        psi = "" if summary.psi is None else f", ψ = {np.rad2deg(summary.psi):.1f}°"
+        return (
+            f"<b>{summary.session_id}</b> — {summary.trial.kind}, {summary.trial.garment.kind} "
+            f"garment{psi}, {times.size} samples over {times[-1]:.1f} s"
+        )
 
     def set_series(self, times: FloatArray, spherical: FloatArray) -> None:
         """Show a recording.
