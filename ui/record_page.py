@@ -7,6 +7,8 @@ and which scripted expert drives it come from :mod:`ui.backends`, i.e. from the 
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
@@ -142,11 +144,19 @@ class RecordPage(QtWidgets.QWidget):
     # -- actions ------------------------------------------------------------------------------
 
     def trial(self, kind: str = "demonstration") -> TrialInfo:
-        """The trial's metadata from the panel (garment, operator)."""
+        """The trial's metadata: the panel's garment and operator; on the twin its own garment
+        and subject, as ``dresscapture record --backend sim`` stores them."""
+        operator = self.panel.operator.text().strip()
+        backend = self.backend
+        if backend is not None and backend.info.kind == "sim":
+            from dresscapture.sim.trial import twin_trial
+
+            info = twin_trial(backend.config, operator=operator)  # type: ignore[attr-defined]
+            return replace(info, kind=kind)  # type: ignore[arg-type]
         garment = self.panel.garment_kind
         return TrialInfo(
             garment=Garment(kind=garment, armscye_circumference=GARMENTS[garment]),  # type: ignore[arg-type]
-            operator=self.panel.operator.text().strip(),
+            operator=operator,
             kind=kind,  # type: ignore[arg-type]
         )
 

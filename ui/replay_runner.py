@@ -1,17 +1,15 @@
 """What the replay page runs: the core's generation, planning, execution and measurement.
 
-Every step is a core call — :meth:`BimanualPolicy.generate`, :func:`dresscapture.replay.
-plan_replay`, :class:`dresscapture.replay.Replay`, and on the twin the trial helpers of
-:mod:`dresscapture.sim.trial` (grasp the garment, settle, measure the effectiveness) — in the
-order ``dresscapture.sim.trial.run_path_trial`` uses, but on the app's connected backend —
-and, as ``dresscapture replay --store`` does, recorded into the session store as a replay trial
-(:class:`dresscapture.replay.recording.ReplayRecording`), whose annotation then receives the
-effectiveness the twin measured.
+Every step is a core call, the ones ``dresscapture replay`` makes: :meth:`BimanualPolicy.
+generate`, :func:`dresscapture.replay.plan_replay` for the preview; on the twin
+:func:`dresscapture.sim.trial.replay_on_twin` (grasp, plan, run recorded into the store,
+settle, measure the effectiveness into the session's annotation), on the real arms the plan and
+:func:`dresscapture.replay.recording.run_recorded`. Stop reaches the running
+:class:`~dresscapture.replay.Replay` from any thread.
 """
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import threading
 from collections.abc import Callable, Sequence
@@ -30,8 +28,9 @@ from dresscapture.replay import (
     Workspace,
     plan_replay,
 )
-from dresscapture.replay.recording import ReplayRecording
+from dresscapture.replay.recording import run_recorded
 from dresscapture.robots.base import Backend, Mode
+from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.records import TrialInfo
 from dresscapture.session.store import SessionStore
 
@@ -182,75 +181,79 @@ class ReplayRunner:
         )
 
     def run(self, preview: ReplayPreview, report: Callable[[float, str], None]) -> ReplayTrial:
-        """Grasp (twin), plan, execute with the guards, settle and measure. Blocks."""
+        """Execute the previewed path with the guards and measure it. Blocks.
+
+        On the twin this is ``dresscapture replay --backend sim``'s function
+        (:func:`dresscapture.sim.trial.replay_on_twin`: grasp, plan, run recorded, settle,
+        measure into the session's annotation); on the real arms the CLI's plan and
+        :func:`dresscapture.replay.recording.run_recorded`."""
         backend = self.backend
         if backend is None:
             raise BackendError("no backend is connected")
         self._stop.clear()
-        if self.is_twin:
-            from dresscapture.sim.trial import grasp_garment
+        trial = self._trial() if self._trial is not None else None
+        store = self.store if trial is not None else None
+        path = preview.path
 
-            report(0.1, "grasping the garment")
-            grasp_garment(backend, preview.arms)  # type: ignore[arg-type]
-        if self._stop.is_set():
-            raise SafetyError("stopped by the operator before the replay started")
-        backend.set_mode(Mode.HOLD)
-        report(0.3, "planning")
-        plan = self._plan(preview.path, preview.keypoints, preview.arms, preview.speed_cap)
-        replay = Replay(backend, plan)
-        with self._lock:
-            self._replay = replay
-            stopped = self._stop.is_set()  # Stop pressed while grasping or planning
-        report(0.4, f"replaying ({plan.path.duration:.1f} s planned)")
-        session_id = None
+        def confirm(plan: ReplayPlan) -> bool:
+            report(0.4, f"replaying ({plan.path.duration:.1f} s planned)")
+            return not self._stop.is_set()  # Stop pressed while grasping or planning
+
         try:
-            if stopped:
-                raise SafetyError("stopped by the operator before the replay started")
-            with contextlib.ExitStack() as stack:
-                if self.store is not None and self._trial is not None:
-                    recording = stack.enter_context(
-                        ReplayRecording(self.store, backend, self._trial())
+            if self.is_twin:
+                from dresscapture.sim.trial import Keypoints as TwinKeypoints
+                from dresscapture.sim.trial import replay_on_twin
+
+                report(0.1, "grasping the garment, planning")
+                done = replay_on_twin(
+                    backend,  # type: ignore[arg-type]
+                    TwinKeypoints(*preview.keypoints),
+                    path.positions,
+                    path.position_covariances,
+                    arms=preview.arms,
+                    speed_cap=preview.speed_cap,
+                    store=store,
+                    trial=trial,
+                    confirm=confirm,
+                    on_replay=self._running,
+                )
+                if done is None:
+                    raise SafetyError("stopped by the operator before the replay started")
+                result, session_id = done.replay, done.session_id
+                effectiveness, fell_off = done.outcome.effectiveness, done.outcome.fell_off
+            else:
+                backend.set_mode(Mode.HOLD)
+                report(0.3, "planning")
+                plan = self._plan(path, preview.keypoints, preview.arms, preview.speed_cap)
+                if not confirm(plan):
+                    raise SafetyError("stopped by the operator before the replay started")
+                replay = Replay(backend, plan)
+                self._running(replay)
+                timeout = 60.0 + 30.0 * plan.path.duration
+                if trial is None:
+                    result, session_id = replay.run(timeout=timeout), None
+                else:
+                    keypoints = KeypointSet.from_points(*preview.keypoints, method="end_effector")
+                    result, session_id = run_recorded(
+                        replay, store, trial, keypoints=keypoints, timeout=timeout
                     )
-                    recording.start(plan.path)
-                    replay.on_states = recording.write_states
-                    session_id = recording.session_id
-                result = replay.run(timeout=60.0 + 30.0 * plan.path.duration)
-                if session_id is not None:
-                    recording.finish(result.reason, result.message)
+                effectiveness, fell_off = None, False
         finally:
             with self._lock:
                 self._replay = None
-        effectiveness, fell_off = self._measure(preview.keypoints, report)
-        if session_id is not None and self.store is not None and effectiveness is not None:
-            self.store.annotate(
-                session_id,
-                effectiveness=effectiveness,
-                effectiveness_source="measured",
-                outcome="fell_off" if fell_off else None,
-                notes=f"replay, {'single arm' if len(preview.arms) == 1 else 'both arms'}, "
-                f"ψ = {np.rad2deg(preview.path.psi):.1f}°",
-            )
-        frame = preview.path.frame
         measured = (
-            np.stack([frame.to_spherical(p) for p in result.positions])
+            np.stack([path.frame.to_spherical(p) for p in result.positions])
             if result.positions.shape[1]
             else None
         )
         return ReplayTrial(result, effectiveness, fell_off, measured, session_id)
 
-    def _measure(
-        self, keypoints: Keypoints, report: Callable[[float, str], None]
-    ) -> tuple[float | None, bool]:
-        backend = self.backend
-        if not self.is_twin or backend is None:
-            return None, False
-        from dresscapture.sim.trial import SETTLE, outcome
-        from dresscapture.sim.trial import Keypoints as TrialKeypoints
-
-        report(0.9, "letting the garment settle")
-        backend.run_for(SETTLE)  # type: ignore[attr-defined]
-        result = outcome(backend, TrialKeypoints(*keypoints))  # type: ignore[arg-type]
-        return result.effectiveness, result.fell_off
+    def _running(self, replay: Replay) -> None:
+        """The replay about to run: Stop reaches it from now on (any thread)."""
+        with self._lock:
+            self._replay = replay
+        if self._stop.is_set():  # Stop pressed just before
+            replay.stop()
 
     def stop(self) -> None:
         """Halt both arms now (any thread)."""

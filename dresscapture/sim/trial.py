@@ -216,13 +216,15 @@ def replay_on_twin(
     store: SessionStore | None = None,
     trial: TrialInfo | None = None,
     confirm: Confirm | None = None,
+    on_replay: Callable[[Replay], None] | None = None,
 ) -> PathTrial | None:
     """Execute generated paths on a connected twin whose keypoints were measured, and measure.
 
     ``arms`` grasp the garment; :func:`dresscapture.replay.plan_replay` checks and times the
     paths (one per arm, world m) under ``speed_cap`` (m/s); ``confirm`` (if given) sees the plan
     and may stop there (returns ``None``: nothing followed the path); :class:`Replay` executes it
-    with its guards — recorded as a replay session in ``store`` when given, whose annotation then
+    with its guards (``on_replay`` receives it before it starts, e.g. to ``stop()`` it from
+    another thread) — recorded as a replay session in ``store`` when given, whose annotation then
     receives the effectiveness measured after a short settle.
     """
     if np.shape(positions)[0] != len(arms):
@@ -239,8 +241,11 @@ def replay_on_twin(
     if confirm is not None and not confirm(plan):
         return None
     # The twin may run slower than real time on a busy machine: time out on robot time only.
+    replay = Replay(robot, plan)
+    if on_replay is not None:
+        on_replay(replay)
     result, session_id = run_recorded(
-        Replay(robot, plan),
+        replay,
         store,
         trial or twin_trial(robot.config),
         keypoints=KeypointSet.from_points(*keypoints.as_tuple(), method="end_effector"),
