@@ -1,5 +1,5 @@
 """The whole app on the MuJoCo twin: keypoints, an expert demonstration, annotation, retraining,
-replay — asserting on what the widgets show. And closing mid-recording loses nothing."""
+replay — asserting on what the widgets show."""
 
 from __future__ import annotations
 
@@ -151,25 +151,3 @@ def test_the_whole_loop_on_the_twin(qtbot, twin_store):
     assert read_session(twin_store.path_of(trial.session_id)).summary.stats.samples > 0
     window.close()
     assert window.backend is None
-
-
-def test_closing_mid_recording_keeps_every_sample(qtbot, tmp_path):
-    make_application()
-    config = AppConfig(
-        backend=BackendChoice(kind="synthetic"), store=tmp_path, warm_up_training=False
-    )
-    window = MainWindow(config)
-    qtbot.addWidget(window)
-    window.show()
-    window.start()
-    _wait(qtbot, lambda: window.backend is not None, 30)
-    window.record.panel.teleop.setChecked(True)
-    with qtbot.waitSignal(window.record.link.started, timeout=30_000):
-        window.record.panel.start_button.click()
-    _wait(qtbot, lambda: (window.record.link.recorder.status().written or 0) > 500, 30)
-    path = window.record.link.recorder.path
-    window.close()  # as the window manager's close button does
-    session = read_session(path)
-    assert session.summary.stats is not None  # closed properly, not left for recovery
-    assert session.summary.stats.ended.value == "stopped"
-    assert len(session.arms[0]) == session.summary.stats.samples > 500

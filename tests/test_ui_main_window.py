@@ -1,4 +1,5 @@
-"""The main window: the backend is chosen in the window, and not while something records."""
+"""The main window: the backend is chosen in the window, not while something records; closing
+it mid-recording loses nothing."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import sys
 
 import pytest
 
+from dresscapture.session.reader import read_session
 from ui.app import make_application
 from ui.backends import BackendChoice
 from ui.main_window import AppConfig, MainWindow
@@ -58,3 +60,18 @@ def test_the_backend_stays_while_recording(qtbot, window):
     assert window.status.choice.currentData() == "synthetic"  # the choice went back
     assert window.errors.isVisible()
     assert "Stop the recording" in window.errors.message
+
+
+def test_closing_mid_recording_keeps_every_sample(qtbot, window):
+    window.record.panel.teleop.setChecked(True)
+    with qtbot.waitSignal(window.record.link.started, timeout=30_000):
+        window.record.panel.start_button.click()
+    qtbot.waitUntil(
+        lambda: (window.record.link.recorder.status().written or 0) > 500, timeout=30_000
+    )
+    path = window.record.link.recorder.path
+    window.close()  # as the window manager's close button does
+    session = read_session(path)
+    assert session.summary.stats is not None  # closed properly, not left for recovery
+    assert session.summary.stats.ended.value == "stopped"
+    assert len(session.arms[0]) == session.summary.stats.samples > 500

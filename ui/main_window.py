@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -166,38 +167,41 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def set_twin_posture(self, psi_deg: float) -> None:
         """Rebuild the twin with its subject at elbow angle ``psi_deg`` (reconnects)."""
-        if self.record.link.recording or self.replay.running:
-            self.errors.show_error("Stop the recording or replay before changing the posture.")
-            return
-        self._close_backend()
-        self.record.forget_keypoints()
-        self.config = replace(self.config, backend=replace(self.config.backend, psi_deg=psi_deg))
-        self._connect(self.config.backend)
+        self._reconnect("posture", psi_deg=psi_deg)
 
     def set_backend_kind(self, kind: str) -> None:
         """Connect another backend (``"sim"``, ``"real"``, ``"synthetic"``), closing this one."""
         if kind == self.config.backend.kind and (self.backend or self._connecting):
             return
-        if self.record.link.recording or self.replay.running:
-            self.status.show_choice(self.config.backend.kind)
-            self.errors.show_error("Stop the recording or replay before changing the backend.")
-            return
-        self._close_backend()
-        self.record.forget_keypoints()
-        self.config = replace(self.config, backend=replace(self.config.backend, kind=kind))  # type: ignore[arg-type]
-        self._connect(self.config.backend)
+        self._reconnect(
+            "backend", undo=lambda: self.status.show_choice(self.config.backend.kind), kind=kind
+        )
 
     def set_twin_garment(self, garment: str) -> None:
         """Dress the twin's subject in the ``garment`` chosen on the record page (reconnects the
         twin; on the real arms the choice only labels the trials)."""
         if self.config.backend.kind != "sim" or garment == self.config.backend.garment:
             return
+        self._reconnect(
+            "garment",
+            undo=lambda: self.record.show_garment(self.config.backend.garment),
+            garment=garment,
+        )
+
+    def _reconnect(
+        self, what: str, undo: Callable[[], None] | None = None, **changes: object
+    ) -> None:
+        """Close the backend and connect it again with ``changes`` to its choice — refused, with
+        ``undo`` called and a message, while a recording or replay runs."""
         if self.record.link.recording or self.replay.running:
-            self.record.show_garment(self.config.backend.garment)
-            self.errors.show_error("Stop the recording or replay before changing the garment.")
+            if undo is not None:
+                undo()
+            self.errors.show_error(f"Stop the recording or replay before changing the {what}.")
             return
         self._close_backend()
-        self.config = replace(self.config, backend=replace(self.config.backend, garment=garment))
+        if what != "garment":  # another subject, or another robot: earlier keypoints are void
+            self.record.forget_keypoints()
+        self.config = replace(self.config, backend=replace(self.config.backend, **changes))  # type: ignore[arg-type]
         self._connect(self.config.backend)
 
     def _connect(self, choice: BackendChoice) -> None:
