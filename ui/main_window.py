@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -76,6 +77,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.setStatusBar(self.status)
         self.status.set_store(config.store)
         self.status.set_backend(None, connected=False)
+        self.status.show_choice(config.backend.kind)
+        self.status.backend_requested.connect(self.set_backend_kind)
 
         central = QtWidgets.QWidget()
         layout = QtWidgets.QVBoxLayout(central)
@@ -111,12 +114,10 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _warm_up_training(self) -> None:
         """Start the training worker processes now, so the first retrain does not wait for
-        them (the core's :func:`~dresscapture.learning.sweep.warm_up`)."""
+        them (:func:`ui.policy_files.prepare_training`)."""
 
         def work(report: Report, cancel: threading.Event) -> None:
-            from dresscapture.learning.sweep import warm_up
-
-            warm_up()
+            policy_files.prepare_training()
 
         task = Task("warm up training", work, self)
         task.failed.connect(lambda m: _log.warning("training workers did not start early: %s", m))
@@ -166,25 +167,41 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def set_twin_posture(self, psi_deg: float) -> None:
         """Rebuild the twin with its subject at elbow angle ``psi_deg`` (reconnects)."""
-        if self.record.link.recording or self.replay.running:
-            self.errors.show_error("Stop the recording or replay before changing the posture.")
+        self._reconnect("posture", psi_deg=psi_deg)
+
+    def set_backend_kind(self, kind: str) -> None:
+        """Connect another backend (``"sim"``, ``"real"``, ``"synthetic"``), closing this one."""
+        if kind == self.config.backend.kind and (self.backend or self._connecting):
             return
-        self._close_backend()
-        self.record.forget_keypoints()
-        self.config = replace(self.config, backend=replace(self.config.backend, psi_deg=psi_deg))
-        self._connect(self.config.backend)
+        self._reconnect(
+            "backend", undo=lambda: self.status.show_choice(self.config.backend.kind), kind=kind
+        )
 
     def set_twin_garment(self, garment: str) -> None:
         """Dress the twin's subject in the ``garment`` chosen on the record page (reconnects the
         twin; on the real arms the choice only labels the trials)."""
         if self.config.backend.kind != "sim" or garment == self.config.backend.garment:
             return
+        self._reconnect(
+            "garment",
+            undo=lambda: self.record.show_garment(self.config.backend.garment),
+            garment=garment,
+        )
+
+    def _reconnect(
+        self, what: str, undo: Callable[[], None] | None = None, **changes: object
+    ) -> None:
+        """Close the backend and connect it again with ``changes`` to its choice — refused, with
+        ``undo`` called and a message, while a recording or replay runs."""
         if self.record.link.recording or self.replay.running:
-            self.record.show_garment(self.config.backend.garment)
-            self.errors.show_error("Stop the recording or replay before changing the garment.")
+            if undo is not None:
+                undo()
+            self.errors.show_error(f"Stop the recording or replay before changing the {what}.")
             return
         self._close_backend()
-        self.config = replace(self.config, backend=replace(self.config.backend, garment=garment))
+        if what != "garment":  # another subject, or another robot: earlier keypoints are void
+            self.record.forget_keypoints()
+        self.config = replace(self.config, backend=replace(self.config.backend, **changes))  # type: ignore[arg-type]
         self._connect(self.config.backend)
 
     def _connect(self, choice: BackendChoice) -> None:
@@ -207,7 +224,11 @@ class MainWindow(QtWidgets.QMainWindow):
         self.statusBar().clearMessage()
         self.status.set_backend(backend.info, connected=backend.connected)
         self.record.set_context(backend, self.store)
-        self.replay.scene.set_renderer(backends.renderer_for(backend))
+        self.replay.scene.set_renderer(
+            backends.renderer_for(backend), backends.no_view_reason(backend)
+        )
+        if self.config.backend.kind == "sim":
+            self.replay.show_twin_psi(self.config.backend.psi_deg)
         self._update_runner()
         self.backend_ready.emit(backend)
 
@@ -232,10 +253,10 @@ class MainWindow(QtWidgets.QMainWindow):
         if event.type() in (QtCore.QEvent.Type.KeyPress, QtCore.QEvent.Type.KeyRelease):
             if not self.isActiveWindow() or not isinstance(event, QtGui.QKeyEvent):
                 return False
+            if self.replay.running and self.replay.handle_key(event):
+                return True  # Space / Esc stop a moving replay from any page
             page = self.tabs.currentWidget()
             if page is self.record and self.record.handle_key(event):
-                return True
-            if page is self.replay and self.replay.handle_key(event):
                 return True
         elif event.type() == QtCore.QEvent.Type.ApplicationDeactivate and self.record.teleop:
             self.record.teleop.release_all()
@@ -265,7 +286,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def _close_backend(self) -> None:
         self.replay.stop() if self.replay.running else None
         self.replay.wait(30.0)
-        self.replay.scene.set_renderer(None)
+        self.replay.scene.set_renderer(None, backends.no_view_reason(None))
         self.record.set_context(None, self.store)
         if self.backend is not None:
             backend, self.backend = self.backend, None

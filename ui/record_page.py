@@ -7,6 +7,8 @@ and which scripted expert drives it come from :mod:`ui.backends`, i.e. from the 
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
@@ -17,13 +19,14 @@ from dresscapture.session.live import CaptureStatus
 from dresscapture.session.records import EndReason, EventKind, Garment, TrialInfo
 from dresscapture.session.store import SessionStore
 from ui import backends
+from ui import teleop as teleop_keys
 from ui.keypoint_wizard import KeypointWizard
 from ui.live_plot import LivePlot
 from ui.record_panel import GARMENTS, KEYS, RecordPanel
-from ui.recording import RecordingLink
+from ui.recording import Procedure, RecordingLink
 from ui.scene_view import SceneView
 from ui.tasks import describe_error
-from ui.teleop import Teleop
+from ui.teleop import Grippers, Teleop
 
 _TEXT_INPUTS = (QtWidgets.QLineEdit, QtWidgets.QPlainTextEdit, QtWidgets.QTextEdit,
                 QtWidgets.QAbstractSpinBox)  # fmt: skip
@@ -54,11 +57,15 @@ class RecordPage(QtWidgets.QWidget):
         self.wizard.set_source(None)
         self.panel = RecordPanel()
         self.link = RecordingLink(self.live.buffer, self)
+        self.grippers = Grippers(self)
 
         self.panel.start_requested.connect(self.start)
         self.panel.stop_requested.connect(self.stop)
         self.panel.discard_requested.connect(self.discard)
         self.panel.rerecord_requested.connect(self.rerecord)
+        self.panel.teleop.toggled.connect(
+            lambda on: self.scene.set_hint(teleop_keys.HELP if on else "")
+        )
         self.panel.garment.currentIndexChanged.connect(
             lambda _: self.garment_changed.emit(self.panel.garment_kind)
         )
@@ -67,6 +74,9 @@ class RecordPage(QtWidgets.QWidget):
         self.link.keypoints_changed.connect(self._on_keypoints)
         self.link.ended.connect(self._on_ended)
         self.link.failed.connect(self.failed)
+        self.link.phase.connect(self.panel.show_phase)
+        self.grippers.changed.connect(self._on_grippers)
+        self.grippers.failed.connect(self.failed)
         self.scene.failed.connect(self.failed)
         self.scene.view_drag.connect(self._on_view_drag)
 
@@ -101,7 +111,10 @@ class RecordPage(QtWidgets.QWidget):
                 teleop_ok=backend.info.can_guide_by_targets,
                 by_hand=not backend.info.can_guide_by_targets,
             )
-        self.scene.set_renderer(None if backend is None else backends.renderer_for(backend))
+        self.scene.set_renderer(
+            None if backend is None else backends.renderer_for(backend),
+            backends.no_view_reason(backend),
+        )
         self._update_controls()
 
     def show_garment(self, kind: str) -> None:
@@ -131,23 +144,38 @@ class RecordPage(QtWidgets.QWidget):
     # -- actions ------------------------------------------------------------------------------
 
     def trial(self, kind: str = "demonstration") -> TrialInfo:
-        """The trial's metadata from the panel (garment, operator)."""
+        """The trial's metadata: the panel's garment and operator; on the twin its own garment
+        and subject, as ``dresscapture record --backend sim`` stores them."""
+        operator = self.panel.operator.text().strip()
+        backend = self.backend
+        if backend is not None and backend.info.kind == "sim":
+            from dresscapture.sim.trial import twin_trial
+
+            info = twin_trial(backend.config, operator=operator)  # type: ignore[attr-defined]
+            return replace(info, kind=kind)  # type: ignore[arg-type]
         garment = self.panel.garment_kind
         return TrialInfo(
             garment=Garment(kind=garment, armscye_circumference=GARMENTS[garment]),  # type: ignore[arg-type]
-            operator=self.panel.operator.text().strip(),
+            operator=operator,
             kind=kind,  # type: ignore[arg-type]
         )
 
-    def _driver(self, backend: Backend, reuse: bool) -> Driver | None:
+    def _demonstrator(
+        self, backend: Backend, reuse: bool
+    ) -> tuple[Driver | None, Procedure | None]:
+        """What drives the arms: teleoperation (a driver), the scripted expert (a procedure,
+        the one ``dresscapture record`` runs), or the operator's hands (neither)."""
         kind = self.panel.driver_kind
         self.teleop = None
         if kind == "expert":
-            return backends.expert_for(backend, seed=self._trial_seed, touch=not reuse)
+            procedure = backends.expert_procedure(
+                backend, seed=self._trial_seed, touch=not reuse, on_phase=self.link.report_phase
+            )
+            return None, procedure
         if kind == "teleop":
             self.teleop = Teleop()
-            return self.teleop
-        return None
+            return self.teleop, None
+        return None, None
 
     @QtCore.Slot()
     def start(self) -> None:
@@ -161,7 +189,10 @@ class RecordPage(QtWidgets.QWidget):
             self.keypoints = None
             self.wizard.restart()
         try:
-            driver = self._driver(backend, reuse)
+            driver, procedure = self._demonstrator(backend, reuse)
+            grasped = backend.info.kind != "sim"  # what prepare_demonstration does
+            self.grippers.reset({arm: grasped for arm in range(len(backend.info.arms))})
+            self.panel.show_phase("")
             self.link.start(
                 backend,
                 store,
@@ -169,6 +200,7 @@ class RecordPage(QtWidgets.QWidget):
                 driver,
                 keypoints,
                 prepare=backends.prepare_demonstration,
+                procedure=procedure,
             )
         except Exception as error:
             self.failed.emit(f"Could not start recording: {describe_error(error)}")
@@ -272,10 +304,23 @@ class RecordPage(QtWidgets.QWidget):
             return True
         if event.isAutoRepeat():
             return False
+        if key == KEYS["gripper"] and self.teleop is not None:
+            self.toggle_grippers()
+            return True
         if key == KEYS["keypoint"] and self.wizard.capture_button.isEnabled():
             self.wizard.capture()
             return True
         return self.panel.handle_key(event)
+
+    def toggle_grippers(self) -> None:
+        """G while teleoperating: grasp with the selected arm(s), or release if they all hold."""
+        if self.backend is not None and self.teleop is not None:
+            self.grippers.toggle(self.backend, self.teleop.arms)
+
+    def _on_grippers(self, text: str) -> None:
+        self.panel.show_phase(text)
+        if self.link.recording:
+            self._guard(lambda: self.link.mark(EventKind.NOTE, text))
 
     def shutdown(self) -> RecordingResult | None:
         """Stop a running recording and wait for the file to be complete; stop rendering."""

@@ -11,134 +11,17 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from PySide6 import QtCore, QtWidgets
 
-from dresscapture.session.annotations import OUTCOMES
+from dresscapture.session.annotations import Annotation, load_annotation
 from dresscapture.session.index import SessionEntry
-from dresscapture.session.reader import Event, Session, read_session
-from dresscapture.session.records import EventKind
+from dresscapture.session.reader import Session, read_session
+from dresscapture.session.recover import RecoveryReport, recover_session
 from dresscapture.session.store import Listing, SessionFilter, SessionStore
+from ui.annotation_form import RECOVERABLE, AnnotationForm
 from ui.session_curves import SessionCurves
 from ui.session_table import SessionTableModel
 from ui.tasks import Report, Task, Work, describe_error
-
-FloatArray = NDArray[np.float64]
-#: Events drawn on a session's curves.
-_MARKED = {
-    EventKind.KEYPOINT_CAPTURED.value,
-    EventKind.DEMONSTRATION_START.value,
-    EventKind.DEMONSTRATION_END.value,
-    EventKind.PATH_STARTED.value,
-    EventKind.STOP_BUTTON.value,
-}
-_OUTCOME_LABELS = {"success": "success", "partial": "partial", "fell_off": "fell off"}
-
-
-def session_spherical(session: Session) -> tuple[FloatArray, FloatArray]:
-    """Times since the start (N,) and r, θ, φ of both arms (N, 2, 3) in the session's frame."""
-    keypoints = session.summary.keypoints
-    if keypoints is None:
-        raise ValueError(
-            f"session {session.summary.session_id} has no arm keypoints, so φ, r and θ are not "
-            "defined for it"
-        )
-    frame = keypoints.frame
-    times = session.arms[0].time
-    spherical = np.stack([frame.to_spherical(arm.ee_position) for arm in session.arms[:2]], axis=1)
-    return times - times[0], spherical
-
-
-_EVENT_LABELS = {
-    EventKind.DEMONSTRATION_START.value: "demo start",
-    EventKind.DEMONSTRATION_END.value: "demo end",
-    EventKind.PATH_STARTED.value: "replay start",
-    EventKind.STOP_BUTTON.value: "STOP",
-}
-
-
-def _event_label(event: Event) -> str:
-    if event.kind == EventKind.KEYPOINT_CAPTURED.value:
-        return event.message or "keypoint"
-    return _EVENT_LABELS.get(event.kind, event.kind.replace("_", " "))
-
-
-class AnnotationForm(QtWidgets.QGroupBox):
-    """Outcome, effectiveness, notes and kept/discarded of one session."""
-
-    save_requested = QtCore.Signal()
-    discard_requested = QtCore.Signal()
-    restore_requested = QtCore.Signal()
-
-    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
-        super().__init__("Annotation", parent)
-        self.outcome = QtWidgets.QComboBox()
-        self.outcome.addItem("not set", None)
-        for value in OUTCOMES:
-            self.outcome.addItem(_OUTCOME_LABELS[value], value)
-        self.effectiveness = QtWidgets.QDoubleSpinBox()
-        self.effectiveness.setRange(-1.0, 200.0)  # -1 is the "not set" value
-        self.effectiveness.setSpecialValueText("not set")
-        self.effectiveness.setDecimals(1)
-        self.effectiveness.setSuffix(" %")
-        self.effectiveness.setValue(-1.0)
-        self.source = QtWidgets.QLabel("")
-        self.source.setObjectName("hint")
-        self.notes = QtWidgets.QPlainTextEdit()
-        self.notes.setPlaceholderText("notes about this trial")
-        self.notes.setMaximumHeight(70)
-        self.state = QtWidgets.QLabel("")
-        self.save_button = QtWidgets.QPushButton("Save annotation")
-        self.save_button.setObjectName("primaryButton")
-        self.save_button.clicked.connect(self.save_requested)
-        self.discard_button = QtWidgets.QPushButton("Discard")
-        self.discard_button.clicked.connect(self.discard_requested)
-        self.restore_button = QtWidgets.QPushButton("Restore")
-        self.restore_button.clicked.connect(self.restore_requested)
-        form = QtWidgets.QFormLayout()
-        form.addRow("outcome", self.outcome)
-        effect_row = QtWidgets.QHBoxLayout()
-        effect_row.addWidget(self.effectiveness)
-        effect_row.addWidget(self.source, 1)
-        form.addRow("dressing effectiveness", effect_row)
-        form.addRow("notes", self.notes)
-        form.addRow("status", self.state)
-        buttons = QtWidgets.QHBoxLayout()
-        buttons.addWidget(self.save_button)
-        buttons.addWidget(self.discard_button)
-        buttons.addWidget(self.restore_button)
-        layout = QtWidgets.QVBoxLayout(self)
-        layout.addLayout(form)
-        layout.addLayout(buttons)
-        layout.addStretch(1)
-        self.show_entry(None)
-
-    def show_entry(self, entry: SessionEntry | None) -> None:
-        usable = entry is not None and entry.broken is None
-        for widget in (self.outcome, self.effectiveness, self.notes, self.save_button):
-            widget.setEnabled(usable)
-        if entry is None or not usable:
-            self.discard_button.setEnabled(False)
-            self.restore_button.setEnabled(False)
-            self.state.setText("" if entry is None else f"broken: {entry.problem}")
-            return
-        self.outcome.setCurrentIndex(max(0, self.outcome.findData(entry.outcome)))
-        value = entry.effectiveness
-        self.effectiveness.setValue(-1.0 if value is None else 100.0 * value)
-        self.notes.setPlainText(entry.notes)
-        self.state.setText("kept for training" if entry.kept else "discarded (not trained on)")
-        self.discard_button.setEnabled(entry.kept)
-        self.restore_button.setEnabled(not entry.kept)
-
-    def values(self) -> dict[str, object]:
-        """The form as keyword arguments of :meth:`SessionStore.annotate`."""
-        percent = self.effectiveness.value()
-        effectiveness = None if percent <= self.effectiveness.minimum() else percent / 100.0
-        return {
-            "outcome": self.outcome.currentData(),
-            "effectiveness": effectiveness,
-            "notes": self.notes.toPlainText(),
-        }
 
 
 class SessionBrowser(QtWidgets.QWidget):
@@ -160,6 +43,8 @@ class SessionBrowser(QtWidgets.QWidget):
         self._tasks: set[Task] = set()
         self._listing_generation = 0
         self.session: Session | None = None
+        self._opened = ""  # file whose curves are shown (or being read)
+        self._select_after_listing = ""
 
         self.garment = QtWidgets.QComboBox()
         for label, value in (("any garment", None), ("tight", "tight"), ("loose", "loose")):
@@ -182,6 +67,8 @@ class SessionBrowser(QtWidgets.QWidget):
             box.editingFinished.connect(self.refresh)
         self.count = QtWidgets.QLabel("")
         self.count.setObjectName("hint")
+        self.notice = QtWidgets.QLabel("")  # the outcome of the last recovery
+        self.notice.setWordWrap(True)
 
         self.model = SessionTableModel(self)
         proxy = QtCore.QSortFilterProxyModel(self)
@@ -205,6 +92,7 @@ class SessionBrowser(QtWidgets.QWidget):
         self.annotation.save_requested.connect(self.save_annotation)
         self.annotation.discard_requested.connect(lambda: self._set_kept(False))
         self.annotation.restore_requested.connect(lambda: self._set_kept(True))
+        self.annotation.recover_requested.connect(self.recover)
 
         filters = QtWidgets.QHBoxLayout()
         filters.addWidget(self.garment)
@@ -214,7 +102,8 @@ class SessionBrowser(QtWidgets.QWidget):
         filters.addWidget(QtWidgets.QLabel("to"))
         filters.addWidget(self.psi_max)
         filters.addWidget(self.refresh_button)
-        filters.addWidget(self.count, 1)
+        filters.addWidget(self.count)
+        filters.addWidget(self.notice, 1)
         detail = QtWidgets.QWidget()
         detail_layout = QtWidgets.QHBoxLayout(detail)
         detail_layout.setContentsMargins(0, 0, 0, 0)
@@ -296,7 +185,10 @@ class SessionBrowser(QtWidgets.QWidget):
         broken = f", {n_broken} broken (red)" if n_broken else ""
         self.count.setText(f"{len(listing.sessions)} sessions{broken}")
         if selected is not None:
-            self.select(selected.session_id)
+            self.select(selected.file)
+        if self._select_after_listing:
+            self.select(self._select_after_listing)
+            self._select_after_listing = ""
         self.listed.emit(len(listing.sessions))
 
     def selected_entry(self) -> SessionEntry | None:
@@ -305,9 +197,9 @@ class SessionBrowser(QtWidgets.QWidget):
             return None
         return self.model.entry(self.proxy.mapToSource(index).row())
 
-    def select(self, session_id: str) -> bool:
-        """Select (and open) a session by id; False if it is not listed."""
-        row = self.model.row_of(session_id)
+    def select(self, ref: str) -> bool:
+        """Select (and open) a session by file name or id; False if it is not listed."""
+        row = self.model.row_of(ref)
         if row is None:
             return False
         index = self.proxy.mapFromSource(self.model.index(row, 0))
@@ -323,7 +215,7 @@ class SessionBrowser(QtWidgets.QWidget):
         self.annotation.show_entry(entry)
         if entry is None or entry.broken is not None:
             return
-        if self.session is not None and self.session.summary.session_id == entry.session_id:
+        if self._opened == entry.file:
             return
         self.open(entry)
 
@@ -334,32 +226,28 @@ class SessionBrowser(QtWidgets.QWidget):
             return
         self.curves_title.setText(f"Reading {entry.session_id}…")
 
-        def work(report: Report, cancel: threading.Event) -> Session:
-            return read_session(store.path_of(entry.session_id))
+        def work(report: Report, cancel: threading.Event) -> tuple[Session, Annotation]:
+            path = store.path_of(entry.file)
+            return read_session(path), load_annotation(path)
 
+        self._opened = entry.file
         self._run("read session", work, self._show_session)
 
-    def _show_session(self, session: Session) -> None:
+    def _show_session(self, opened: tuple[Session, Annotation]) -> None:
+        session, annotation = opened
         self.session = session
         summary = session.summary
+        if (selected := self.selected_entry()) and selected.session_id == summary.session_id:
+            self.annotation.show_source(summary.session_id, annotation.effectiveness_source)
         try:
-            times, spherical = session_spherical(session)
+            title = self.curves.show_session(session)
         except ValueError as error:
             self.curves.clear()
             self.curves.setVisible(False)
             self.curves_title.setText(str(error))
             return
-        psi = "" if summary.psi is None else f", ψ = {np.rad2deg(summary.psi):.1f}°"
-        self.curves_title.setText(
-            f"<b>{summary.session_id}</b> — {summary.trial.kind}, {summary.trial.garment.kind} "
-            f"garment{psi}, {times.size} samples over {times[-1]:.1f} s"
-        )
-        self.curves.set_series(times, spherical)
+        self.curves_title.setText(title)
         self.curves.setVisible(True)
-        start = float(session.arms[0].time[0])
-        self.curves.set_events(
-            [(e.time - start, _event_label(e)) for e in session.events if e.kind in _MARKED]
-        )
         self.opened.emit(summary.session_id)
 
     @QtCore.Slot()
@@ -367,11 +255,13 @@ class SessionBrowser(QtWidgets.QWidget):
         entry = self.selected_entry()
         if entry is None or self._store is None:
             return
+        values = self.annotation.values()
         try:
-            self._store.annotate(entry.session_id, by=self._operator, **self.annotation.values())  # type: ignore[arg-type]
+            annotation = self._store.annotate(entry.file, by=self._operator, **values)  # type: ignore[arg-type]
         except Exception as error:
             self.failed.emit(f"Could not annotate {entry.session_id}: {describe_error(error)}")
             return
+        self.annotation.show_source(entry.session_id, annotation.effectiveness_source)
         self.refresh()
 
     def _set_kept(self, kept: bool) -> None:
@@ -380,13 +270,36 @@ class SessionBrowser(QtWidgets.QWidget):
             return
         try:
             if kept:
-                self._store.restore(entry.session_id, by=self._operator)
+                self._store.restore(entry.file, by=self._operator)
             else:
-                self._store.discard(entry.session_id, by=self._operator)
+                self._store.discard(entry.file, by=self._operator)
         except Exception as error:
             self.failed.emit(f"Could not change {entry.session_id}: {describe_error(error)}")
             return
         self.refresh()
+
+    @QtCore.Slot()
+    def recover(self) -> None:
+        """Rebuild the selected broken file into ``<name>-recovered.mcap`` (the core's
+        ``recover_session``, off the GUI thread), discard the broken one, show the new one."""
+        entry, store = self.selected_entry(), self._store
+        if entry is None or store is None or entry.broken not in RECOVERABLE:
+            return
+        source = store.root / entry.file
+        output = source.with_name(f"{source.stem}-recovered{source.suffix}")
+
+        def work(report: Report, cancel: threading.Event) -> RecoveryReport:
+            recovered = recover_session(source, output)
+            store.discard(entry.file, by=self._operator)
+            return recovered
+
+        def done(recovered: RecoveryReport) -> None:
+            self.notice.setText(f"Recovered: {recovered.summary_line()}")
+            self._select_after_listing = recovered.output.name
+            self.refresh()
+
+        self.notice.setText(f"Recovering {entry.file}…")
+        self._run("recover session", work, done)
 
     def wait(self, timeout_s: float = 10.0) -> bool:
         """Wait for listing/reading tasks (closing the window, tests)."""

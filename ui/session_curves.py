@@ -14,16 +14,50 @@ import pyqtgraph as pg
 from numpy.typing import NDArray
 from PySide6 import QtCore, QtWidgets
 
+from dresscapture.session.reader import Event, Session
+from dresscapture.session.records import EventKind
 from ui import style
+from ui.spherical_plots import PANELS, add_panels, point_counts
 
 FloatArray = NDArray[np.float64]
 
-# (label, column of (r, theta, phi), scale from SI, unit)
-_PANELS = (
-    ("φ azimuth", 2, 180.0 / np.pi, "deg"),
-    ("r radius", 0, 100.0, "cm"),
-    ("θ polar angle", 1, 180.0 / np.pi, "deg"),
-)
+
+#: Events drawn on a session's curves.
+_MARKED = {
+    EventKind.KEYPOINT_CAPTURED.value,
+    EventKind.DEMONSTRATION_START.value,
+    EventKind.DEMONSTRATION_END.value,
+    EventKind.PATH_STARTED.value,
+    EventKind.STOP_BUTTON.value,
+}
+
+
+def session_spherical(session: Session) -> tuple[FloatArray, FloatArray]:
+    """Times since the start (N,) and r, θ, φ of both arms (N, 2, 3) in the session's frame."""
+    keypoints = session.summary.keypoints
+    if keypoints is None:
+        raise ValueError(
+            f"session {session.summary.session_id} has no arm keypoints, so φ, r and θ are not "
+            "defined for it"
+        )
+    frame = keypoints.frame
+    times = session.arms[0].time
+    spherical = np.stack([frame.to_spherical(arm.ee_position) for arm in session.arms[:2]], axis=1)
+    return times - times[0], spherical
+
+
+_EVENT_LABELS = {
+    EventKind.DEMONSTRATION_START.value: "demo start",
+    EventKind.DEMONSTRATION_END.value: "demo end",
+    EventKind.PATH_STARTED.value: "replay start",
+    EventKind.STOP_BUTTON.value: "STOP",
+}
+
+
+def _event_label(event: Event) -> str:
+    if event.kind == EventKind.KEYPOINT_CAPTURED.value:
+        return event.message or "keypoint"
+    return _EVENT_LABELS.get(event.kind, event.kind.replace("_", " "))
 
 
 class SessionCurves(QtWidgets.QWidget):
@@ -34,30 +68,15 @@ class SessionCurves(QtWidgets.QWidget):
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.view = pg.GraphicsLayoutWidget()
-        self.plots: list[pg.PlotItem] = []
-        self.curves: list[pg.PlotDataItem] = []
+        self.plots, self.curves = add_panels(
+            self.view, "time since the start of the recording (s)", legend_offset=(-10, -10)
+        )
         self.cursors: list[pg.InfiniteLine] = []
-        for row, (label, _, _, unit) in enumerate(_PANELS):
-            plot = self.view.addPlot(row=row, col=0)
-            plot.setLabel("left", f"{label} ({unit})")
-            plot.getAxis("left").setWidth(64)
-            plot.showGrid(x=True, y=True, alpha=0.25)
-            plot.setDownsampling(auto=True, mode="peak")
-            plot.setClipToView(True)
-            plot.setMenuEnabled(False)
-            if row > 0:
-                plot.setXLink(self.plots[0])
-            if row == len(_PANELS) - 1:
-                plot.setLabel("bottom", "time since the start of the recording (s)")
-            if row == 0:
-                plot.addLegend(offset=(-10, -10), colCount=2)
-            for arm in range(2):
-                self.curves.append(plot.plot(pen=style.arm_pen(arm), name=style.ARM_NAMES[arm]))
+        for plot in self.plots:
             cursor = pg.InfiniteLine(0.0, angle=90, movable=True, pen=pg.mkPen("#c62828", width=2))
             cursor.sigPositionChanged.connect(self._cursor_dragged)
             plot.addItem(cursor)
             self.cursors.append(cursor)
-            self.plots.append(plot)
         self.readout = QtWidgets.QLabel("—")
         self.readout.setObjectName("hint")
         self.play_button = QtWidgets.QPushButton("▶ Play")
@@ -99,7 +118,7 @@ class SessionCurves(QtWidgets.QWidget):
                     labelOpts={
                         "position": 0.96,
                         "color": "#7b1fa2",
-                        "anchors": [(0, 0), (0, 0)],
+                        "anchors": [(0, 0), (1, 0)],  # left of the line near the right edge
                         "fill": (255, 255, 255, 200),
                     },
                 )
@@ -115,6 +134,23 @@ class SessionCurves(QtWidgets.QWidget):
             curve.setData([], [])
         self.readout.setText("—")
 
+    def show_session(self, session: Session) -> str:
+        """Draw a whole recording with its events; returns a title line for it (HTML).
+
+        Raises ValueError when the session has no keypoints (no φ, r, θ)."""
+        times, spherical = session_spherical(session)
+        self.set_series(times, spherical)
+        start = float(session.arms[0].time[0])
+        self.set_events(
+            [(e.time - start, _event_label(e)) for e in session.events if e.kind in _MARKED]
+        )
+        summary = session.summary
+        psi = "" if summary.psi is None else f", ψ = {np.rad2deg(summary.psi):.1f}°"
+        return (
+            f"<b>{summary.session_id}</b> — {summary.trial.kind}, {summary.trial.garment.kind} "
+            f"garment{psi}, {times.size} samples over {times[-1]:.1f} s"
+        )
+
     def set_series(self, times: FloatArray, spherical: FloatArray) -> None:
         """Show a recording.
 
@@ -128,22 +164,17 @@ class SessionCurves(QtWidgets.QWidget):
         self.play_button.setChecked(False)
         self._times = np.asarray(times, dtype=np.float64)
         self._values = np.asarray(spherical, dtype=np.float64)
-        for row, (_, column, scale, _) in enumerate(_PANELS):
+        for row, panel in enumerate(PANELS):
             for arm in range(2):
-                self.curves[2 * row + arm].setData(
-                    self._times, self._values[:, arm, column] * scale
-                )
+                y = self._values[:, arm, panel.column] * panel.scale
+                self.curves[2 * row + arm].setData(self._times, y, connect=panel.connect(y))
         for plot in self.plots:
             plot.enableAutoRange()
         self.set_cursor(float(self._times[0]) if self._times.size else 0.0)
 
     def point_counts(self) -> list[int]:
         """Samples held by each of the six curves."""
-        counts = []
-        for curve in self.curves:
-            x, _ = curve.getOriginalDataset()
-            counts.append(0 if x is None else len(x))
-        return counts
+        return point_counts(self.curves)
 
     def set_cursor(self, t: float) -> None:
         """Move the cursor to time ``t`` (s), clipped to the recording."""

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from PySide6 import QtCore, QtGui
 
+from dresscapture.metrics import as_percent
 from dresscapture.session.index import SessionEntry
 
 
@@ -27,18 +28,24 @@ def _psi(entry: SessionEntry) -> str:
 
 
 def _effectiveness(entry: SessionEntry) -> str:
-    return "" if entry.effectiveness is None else f"{100 * entry.effectiveness:.1f} %"
+    return "" if entry.effectiveness is None else as_percent(entry.effectiveness)
 
 
 def _duration(entry: SessionEntry) -> str:
     return "" if entry.duration is None else f"{entry.duration:.1f}"
 
 
+#: What the effectiveness column means (the metric is not clipped).
+EFFECTIVENESS_HELP = (
+    "Dressing effectiveness: how far up the arm the armscye got — 0 % at the elbow, 100 % at "
+    "the shoulder; above 100 % it was pulled past the shoulder."
+)
+
 _OUTCOME_TEXT = {"success": "success", "partial": "partial", "fell_off": "fell off"}
 
 #: (header, text of an entry, sort key of an entry)
 COLUMNS: tuple[tuple[str, Callable[[SessionEntry], str], Callable[[SessionEntry], Any]], ...] = (
-    ("session", lambda e: e.session_id, lambda e: e.session_id),
+    ("session", lambda e: e.session_id + (" (recovered)" if e.recovered else ""), lambda e: e.file),
     ("recorded", _created, lambda e: e.created_at),
     ("kind", lambda e: e.trial_kind, lambda e: e.trial_kind),
     ("garment", lambda e: e.garment, lambda e: e.garment),
@@ -76,9 +83,13 @@ class SessionTableModel(QtCore.QAbstractTableModel):
     def entry(self, row: int) -> SessionEntry:
         return self._entries[row]
 
-    def row_of(self, session_id: str) -> int | None:
+    def row_of(self, ref: str) -> int | None:
+        """The row of a file name, else of the first entry with that session id."""
         for row, entry in enumerate(self._entries):
-            if entry.session_id == session_id:
+            if entry.file == ref:
+                return row
+        for row, entry in enumerate(self._entries):
+            if entry.session_id == ref:
                 return row
         return None
 
@@ -99,6 +110,8 @@ class SessionTableModel(QtCore.QAbstractTableModel):
             and orientation == QtCore.Qt.Orientation.Horizontal
         ):
             return COLUMNS[section][0]
+        if role == QtCore.Qt.ItemDataRole.ToolTipRole and COLUMNS[section][0] == "effectiveness":
+            return EFFECTIVENESS_HELP
         return None
 
     def data(
