@@ -18,8 +18,8 @@ Parts, each printed with a ratio against a reference measured in the same proces
     GUI-thread block during each.
 ``training``
     The longest GUI-thread block while the training panel retrains on the synthetic
-    demonstrations (the policy's default worker processes, started beforehand as the app does
-    at start) and draws the result, against the same page idle.
+    demonstrations — in the app's training process with its fit workers, started beforehand as
+    the window does — and draws the result, against the same page idle.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ from PySide6 import QtCore, QtWidgets
 from ui import style
 from ui.app import make_application
 from ui.live_plot import LivePlot
+from ui.main_window import freeze_long_lived
 
 N_SAMPLES = 5000
 RATE_HZ = 1000.0
@@ -207,6 +208,7 @@ def bench_recording(app: QtWidgets.QApplication, seconds: float) -> None:
     with tempfile.TemporaryDirectory() as folder, SimBackend(SimConfig.posture(135.0)) as robot:
         store = SessionStore(folder)
         page.set_context(robot, store)
+        freeze_long_lived()  # as the window does once its backend is connected
         keypoints = KeypointSet.from_points(*robot.subject_keypoints(), "scripted")
         trial = TrialInfo(garment=Garment(kind="tight", armscye_circumference=0.45))
         expert = expert_procedure(robot, seed=0, touch=False, on_phase=page.link.report_phase)
@@ -243,20 +245,29 @@ def bench_recording(app: QtWidgets.QApplication, seconds: float) -> None:
     )
 
 
-def bench_training(app: QtWidgets.QApplication, seconds: float) -> None:
+def _train_synthetic(held_out: bool, *, progress, cancel):  # type: ignore[no-untyped-def]
+    """The retrain the benchmark times, run in the app's training process."""
     from dresscapture.learning.sweep import default_workers
     from dresscapture.policy import BimanualPolicy
     from dresscapture.synthetic import synthetic_demonstrations
-    from ui.policy_files import prepare_training
-    from ui.training_panel import TrainingOutcome, TrainingPanel
 
     demos = synthetic_demonstrations(seed=0)
-    prepare_training()  # as the app does when it starts (MainWindow.start)
+    policy = BimanualPolicy.train(
+        demos, held_out=held_out, progress=progress, cancel=cancel, workers=default_workers()
+    )
+    return policy, demos
+
+
+def bench_training(app: QtWidgets.QApplication, seconds: float) -> None:
+    from ui.training_panel import TrainingOutcome, TrainingPanel
+    from ui.training_process import TrainingProcess
+
+    process = TrainingProcess()
+    process.start()  # as the window does when it opens (MainWindow.start)
 
     def train(progress, cancel, held_out):  # type: ignore[no-untyped-def]
-        policy = BimanualPolicy.train(
-            demos, held_out=held_out, progress=progress, cancel=cancel, workers=default_workers()
-        )  # as the app's trainer does (ui.policy_files)
+        # As the app's trainer (ui.policy_files): the job runs in the training process.
+        policy, demos = process.run(_train_synthetic, held_out, progress=progress, cancel=cancel)
         return TrainingOutcome(policy, demos)
 
     panel = TrainingPanel(train)
@@ -264,6 +275,7 @@ def bench_training(app: QtWidgets.QApplication, seconds: float) -> None:
     panel.show()
     monitor = StallMonitor()
     _pump(app, 0.5)
+    freeze_long_lived()  # as the window does once its backend is connected
     monitor.start()
     _pump(app, seconds)
     monitor.stop()
@@ -285,6 +297,7 @@ def bench_training(app: QtWidgets.QApplication, seconds: float) -> None:
         f"       drawing the result included; ratio training / idle {during / max(idle, 1e-4):.1f}x"
     )
     panel.close()
+    process.close()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -237,24 +237,38 @@ class MeanBandPlots(pg.GraphicsLayoutWidget):
         psi_deg: float | None = None,
     ) -> None:
         """Draw ``panels``; with ``demo_psi_deg`` also the demonstrations' elbow angles and the
-        angle the panels are drawn at (``psi_deg``)."""
-        if len(panels) != len(self._slots) or bool(demo_psi_deg) != (self._psi_points is not None):
-            self._build(len(panels), bool(demo_psi_deg))
-        for slot, panel in zip(self._slots, panels, strict=True):
-            slot.show(panel)
-        plot, points, line = self._psi_plot, self._psi_points, self._psi_line
-        if plot is not None and points is not None and line is not None:
-            index = np.arange(1, len(demo_psi_deg) + 1, dtype=float)
-            points.setData(index, np.asarray(demo_psi_deg, dtype=float))
-            line.setVisible(psi_deg is not None)
-            line.setValue(0.0 if psi_deg is None else psi_deg)
-            plot.setXRange(0.5, len(demo_psi_deg) + 0.5, padding=0)
-            shown = [*demo_psi_deg, *([] if psi_deg is None else [psi_deg])]
-            plot.setYRange(*_bounds([np.asarray(shown, dtype=float)]), padding=0.15)
-            plot.getAxis("bottom").setTicks([[(float(i), str(int(i))) for i in index]])
-        if self._legend is not None and panels:
+        angle the panels are drawn at (``psi_deg``). :meth:`prepare`, :meth:`show_panel` and
+        :meth:`show_psi` do the same a piece at a time."""
+        self.prepare(len(panels), bool(demo_psi_deg))
+        for i, panel in enumerate(panels):
+            self.show_panel(i, panel)
+        self.show_psi(demo_psi_deg, psi_deg)
+
+    def prepare(self, n_panels: int, psi_plot: bool) -> None:
+        """Have ``n_panels`` plots and the elbow-angle plot or not (rebuilt only on a change)."""
+        if n_panels != len(self._slots) or psi_plot != (self._psi_points is not None):
+            self._build(n_panels, psi_plot)
+
+    def show_panel(self, i: int, panel: CurvePanel) -> None:
+        """Draw one panel in place ``i`` (the first also sets the legend)."""
+        self._slots[i].show(panel)
+        if i == 0 and self._legend is not None:
             self._legend.clear()
             self._legend.addItem(self._slots[0].demos, "demos")
-            self._legend.addItem(self._slots[0].mean, panels[0].model_label)
-            if panels[0].measured is not None:
+            self._legend.addItem(self._slots[0].mean, panel.model_label)
+            if panel.measured is not None:
                 self._legend.addItem(self._slots[0].measured, "measured")
+
+    def show_psi(self, demo_psi_deg: Sequence[float], psi_deg: float | None) -> None:
+        """The demonstrations' elbow angles and the angle shown, degrees (if that plot exists)."""
+        plot, points, line = self._psi_plot, self._psi_points, self._psi_line
+        if plot is None or points is None or line is None:
+            return
+        index = np.arange(1, len(demo_psi_deg) + 1, dtype=float)
+        points.setData(index, np.asarray(demo_psi_deg, dtype=float))
+        line.setVisible(psi_deg is not None)
+        line.setValue(0.0 if psi_deg is None else psi_deg)
+        plot.setXRange(0.5, len(demo_psi_deg) + 0.5, padding=0)
+        shown = [*demo_psi_deg, *([] if psi_deg is None else [psi_deg])]
+        plot.setYRange(*_bounds([np.asarray(shown, dtype=float)]), padding=0.15)
+        plot.getAxis("bottom").setTicks([[(float(i), str(int(i))) for i in index]])

@@ -9,6 +9,7 @@ file is completed), cancels training, stops a replay and closes the backend, in 
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 from collections.abc import Callable
@@ -30,8 +31,17 @@ from ui.session_browser import SessionBrowser
 from ui.status_bar import BackendStatusBar
 from ui.tasks import Report, Task
 from ui.training_panel import TrainingOutcome, TrainingPanel
+from ui.training_process import TrainingProcess
 
 _log = logging.getLogger(__name__)
+
+
+def freeze_long_lived() -> None:
+    """Move the objects alive now (modules, the window's widgets, the backend) out of the
+    garbage collector's reach (``gc.freeze``): a full collection stops every thread, and with
+    them in it took 35-60 ms here — long enough to stall the window and the recorder."""
+    gc.collect()
+    gc.freeze()
 
 
 @dataclass(frozen=True)
@@ -64,7 +74,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.errors = ErrorBanner()
         self.record = RecordPage()
         self.sessions = SessionBrowser(self.store, operator=config.operator)
-        self.training = TrainingPanel(policy_files.trainer(self.store, config.backend.seed))
+        self.training_process = TrainingProcess()
+        self.training = TrainingPanel(
+            policy_files.trainer(self.store, self.training_process, config.backend.seed)
+        )
         self.replay = ReplayPanel()
         self.policy: TrainingOutcome | None = None
         self.tabs = QtWidgets.QTabWidget()
@@ -113,11 +126,12 @@ class MainWindow(QtWidgets.QMainWindow):
             self._warm_up_training()
 
     def _warm_up_training(self) -> None:
-        """Start the training worker processes now, so the first retrain does not wait for
-        them (:func:`ui.policy_files.prepare_training`)."""
+        """Start the training process (and its fit workers) now, so the first retrain does
+        not wait for them (:meth:`ui.training_process.TrainingProcess.start`)."""
+        process = self.training_process
 
         def work(report: Report, cancel: threading.Event) -> None:
-            policy_files.prepare_training()
+            process.start()
 
         task = Task("warm up training", work, self)
         task.failed.connect(lambda m: _log.warning("training workers did not start early: %s", m))
@@ -220,6 +234,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _on_connected(self, backend: Backend) -> None:
         self._connecting = None
+        freeze_long_lived()
         self.backend = backend
         self.statusBar().clearMessage()
         self.status.set_backend(backend.info, connected=backend.connected)
@@ -274,6 +289,7 @@ class MainWindow(QtWidgets.QMainWindow):
             _log.info("recording stopped on close: %s", result.summary_line())
         self.training.cancel()
         self.training.wait(30.0)
+        self.training_process.close()
         self.sessions.wait(10.0)
         if self._connecting is not None:
             self._connecting.wait(30.0)

@@ -69,7 +69,7 @@ class SessionCurves(QtWidgets.QWidget):
         super().__init__(parent)
         self.view = pg.GraphicsLayoutWidget()
         self.plots, self.curves = add_panels(
-            self.view, "time since the start of the recording (s)", legend_offset=(-10, -10)
+            self.view, "time since the start of the recording (s)", legend_offset=(10, -10)
         )
         self.cursors: list[pg.InfiniteLine] = []
         for plot in self.plots:

@@ -70,7 +70,7 @@ def add_panels(
         else:
             plot.getAxis("bottom").setStyle(showValues=False)
         if row == 0:
-            legend = plot.addLegend(offset=legend_offset, colCount=2)
+            legend = plot.addLegend(offset=legend_offset, colCount=2, brush=(255, 255, 255, 210))
             legend.setLabelTextSize("9pt")
         for arm in range(2):
             curves.append(plot.plot(pen=style.arm_pen(arm), name=style.ARM_NAMES[arm]))

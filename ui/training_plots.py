@@ -44,7 +44,7 @@ class BicSweep:
     heldout_unit: str = "mm"
 
 
-def fixed_layout(plot: pg.PlotItem, width: int = 64) -> None:
+def fixed_layout(plot: pg.PlotItem, width: int = 64, bottom_label: bool = True) -> None:
     """Keep ``plot``'s layout still when its data, title and labels change: a fixed left axis
     width (it would fit itself to longer numbers) and space kept for a title and a bottom
     label. A layout change while data arrives costs a second paint of the whole view."""
@@ -53,7 +53,7 @@ def fixed_layout(plot: pg.PlotItem, width: int = 64) -> None:
         plot.getAxis(name).setStyle(autoExpandTextSpace=False, autoReduceTextSpace=False)
     if plot.titleLabel.text in ("", None):
         plot.setTitle(" ")
-    if not plot.getAxis("bottom").labelText:
+    if bottom_label and not plot.getAxis("bottom").labelText:
         plot.setLabel("bottom", " ")
 
 
@@ -67,17 +67,21 @@ def equal_columns(view: pg.GraphicsLayoutWidget, columns: int) -> None:
 
 class BicPlots(pg.GraphicsLayoutWidget):
     """One column per GMM: BIC against K on top, held-out error against K below. Built once
-    for ``columns`` GMMs (another count rebuilds it), then updated with ``setData``."""
+    for the GMMs named by ``titles`` (another count rebuilds it), then updated with
+    ``setData``."""
 
-    def __init__(self, columns: int = 3, parent: QtWidgets.QWidget | None = None) -> None:
+    def __init__(
+        self, titles: Sequence[str] = ("", "", ""), parent: QtWidgets.QWidget | None = None
+    ) -> None:
         super().__init__(parent)
         self.setMinimumHeight(260)
+        self._titles = tuple(titles)  # known in advance: a new title would move the columns
         self.bic_curves: list[pg.PlotDataItem] = []
         self.heldout_curves: list[pg.PlotDataItem] = []
         self.chosen_lines: list[pg.InfiniteLine] = []
         self._heldout_lines: list[pg.InfiniteLine] = []
         self._plots: list[tuple[pg.PlotItem, pg.PlotItem]] = []
-        self._build(columns)
+        self._build(len(self._titles))
 
     def _build(self, columns: int) -> None:
         self.clear()
@@ -85,9 +89,11 @@ class BicPlots(pg.GraphicsLayoutWidget):
         self._heldout_lines, self._plots = [], []
         for col in range(columns):
             top = self.addPlot(row=0, col=col)
+            if col < len(self._titles) and self._titles[col]:
+                top.setTitle(self._titles[col])
             top.disableAutoRange()  # ranges are set from the data: nothing to fit while painting
             top.setLabel("left", "BIC")
-            fixed_layout(top)
+            fixed_layout(top, bottom_label=False)  # the plot below names K
             top.showGrid(x=True, y=True, alpha=0.25)
             self.bic_curves.append(
                 top.plot([], [], pen=style.MODEL_COLOR, symbol="o", symbolSize=6)
@@ -117,30 +123,38 @@ class BicPlots(pg.GraphicsLayoutWidget):
         equal_columns(self, columns)
 
     def show_sweeps(self, sweeps: Sequence[BicSweep]) -> None:
-        if len(sweeps) != len(self._plots):
-            self._build(len(sweeps))
+        """Draw every sweep (see :meth:`show_sweep` to draw them one at a time)."""
+        self.prepare(len(sweeps))
         for i, sweep in enumerate(sweeps):
-            top, bottom = self._plots[i]
-            top.setTitle(sweep.name)
-            ks = np.array(sorted(sweep.bic), dtype=float)
-            bic = np.array([sweep.bic[int(k)] for k in ks])
-            self.bic_curves[i].setData(ks, bic)
-            if ks.size:
-                top.setXRange(ks[0] - 0.5, ks[-1] + 0.5, padding=0.0)
-                top.setYRange(float(bic.min()), float(bic.max()), padding=0.1)
-            self.chosen_lines[i].setValue(sweep.chosen_k)
-            self._heldout_lines[i].setValue(sweep.chosen_k)
-            self._heldout_lines[i].setVisible(bool(sweep.heldout))
-            if sweep.heldout:
-                hk = np.array(sorted(sweep.heldout), dtype=float)
-                err = np.array([sweep.heldout[int(k)] for k in hk])
-                bottom.setLabel("left", f"held-out error ({sweep.heldout_unit})")
-                self.heldout_curves[i].setData(hk, err)
-                bottom.setYRange(float(err.min()), float(err.max()), padding=0.1)
-            else:
-                bottom.setLabel("left", "held-out error —")
-                self.heldout_curves[i].setData([], [])
-        self.sceneObj.prepareForPaint()  # view transforms now: one paint, not several
+            self.show_sweep(i, sweep)
+
+    def prepare(self, columns: int) -> None:
+        """Have ``columns`` columns (rebuilt only if the count differs)."""
+        if columns != len(self._plots):
+            self._build(columns)
+
+    def show_sweep(self, i: int, sweep: BicSweep) -> None:
+        """Draw one GMM's sweep in column ``i``."""
+        top, bottom = self._plots[i]
+        top.setTitle(sweep.name)
+        ks = np.array(sorted(sweep.bic), dtype=float)
+        bic = np.array([sweep.bic[int(k)] for k in ks])
+        self.bic_curves[i].setData(ks, bic)
+        if ks.size:
+            top.setXRange(ks[0] - 0.5, ks[-1] + 0.5, padding=0.0)
+            top.setYRange(float(bic.min()), float(bic.max()), padding=0.1)
+        self.chosen_lines[i].setValue(sweep.chosen_k)
+        self._heldout_lines[i].setValue(sweep.chosen_k)
+        self._heldout_lines[i].setVisible(bool(sweep.heldout))
+        if sweep.heldout:
+            hk = np.array(sorted(sweep.heldout), dtype=float)
+            err = np.array([sweep.heldout[int(k)] for k in hk])
+            bottom.setLabel("left", f"held-out error ({sweep.heldout_unit})")
+            self.heldout_curves[i].setData(hk, err)
+            bottom.setYRange(float(err.min()), float(err.max()), padding=0.1)
+        else:
+            bottom.setLabel("left", "held-out error —")
+            self.heldout_curves[i].setData([], [])
 
 
 @dataclass(frozen=True)
@@ -213,29 +227,38 @@ class HeatMaps(pg.GraphicsLayoutWidget):
             self._bounds.append(bounds)
 
     def show_maps(self, maps: Sequence[HeatMap]) -> None:
-        if len(maps) != len(self.images):
-            self._build(len(maps))
+        """Draw every map (see :meth:`show_map` to draw them one at a time)."""
+        self.prepare(len(maps))
         for i, heat in enumerate(maps):
-            plot, image, bar = self._plots[i], self.images[i], self._bars[i]
-            plot.setTitle(heat.title)
-            plot.setLabel("bottom", heat.x_label)
-            values = np.asarray(heat.values, dtype=float)
-            finite = values[np.isfinite(values)]
-            levels = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-            image.setImage(values.T, autoLevels=False, levels=levels)
-            dphi = (heat.phi[-1] - heat.phi[0]) / max(len(heat.phi) - 1, 1)
-            dpsi = (heat.psi[-1] - heat.psi[0]) / max(len(heat.psi) - 1, 1)
-            rect = QtCore.QRectF(
-                heat.phi[0] - dphi / 2,
-                heat.psi[0] - dpsi / 2,
-                heat.phi[-1] - heat.phi[0] + dphi,
-                heat.psi[-1] - heat.psi[0] + dpsi,
-            )
-            image.setRect(rect)
-            plot.setRange(rect, padding=0.02)
-            bar.setLevels(levels)
-            bar.axis.setLabel(heat.unit)
-            for line, bound in zip(self._bounds[i], heat.psi_trained or (None, None), strict=True):
-                line.setVisible(bound is not None)
-                if bound is not None:
-                    line.setValue(bound)
+            self.show_map(i, heat)
+
+    def prepare(self, n_maps: int) -> None:
+        """Have ``n_maps`` maps (rebuilt only if the count differs)."""
+        if n_maps != len(self.images):
+            self._build(n_maps)
+
+    def show_map(self, i: int, heat: HeatMap) -> None:
+        """Draw one map in place ``i``."""
+        plot, image, bar = self._plots[i], self.images[i], self._bars[i]
+        plot.setTitle(heat.title)
+        plot.setLabel("bottom", heat.x_label)
+        values = np.asarray(heat.values, dtype=float)
+        finite = values[np.isfinite(values)]
+        levels = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+        image.setImage(values.T, autoLevels=False, levels=levels)
+        dphi = (heat.phi[-1] - heat.phi[0]) / max(len(heat.phi) - 1, 1)
+        dpsi = (heat.psi[-1] - heat.psi[0]) / max(len(heat.psi) - 1, 1)
+        rect = QtCore.QRectF(
+            heat.phi[0] - dphi / 2,
+            heat.psi[0] - dpsi / 2,
+            heat.phi[-1] - heat.phi[0] + dphi,
+            heat.psi[-1] - heat.psi[0] + dpsi,
+        )
+        image.setRect(rect)
+        plot.setRange(rect, padding=0.02)
+        bar.setLevels(levels)
+        bar.axis.setLabel(heat.unit)
+        for line, bound in zip(self._bounds[i], heat.psi_trained or (None, None), strict=True):
+            line.setVisible(bound is not None)
+            if bound is not None:
+                line.setValue(bound)
