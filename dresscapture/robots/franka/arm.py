@@ -215,10 +215,13 @@ class FrankaArm:
             if self.robot.join_motion(timeout=0.0):
                 self.in_motion.clear()
         except Exception as error:
-            self.in_motion.clear()
             if self.stop_requested.is_set() and messages.is_preemption(error):
+                self.in_motion.clear()
                 return
+            # The fault is recorded before the motion counts as ended: a replay that sees the
+            # motion finished must also see why (else a lost arm would read as a completed path).
             self._on_fault(self.index, messages.explain_motion(error, self.name, self.host))
+            self.in_motion.clear()
 
     def _read_hand(self) -> None:
         while self._running.is_set():
