@@ -75,3 +75,22 @@ def test_closing_mid_recording_keeps_every_sample(qtbot, window):
     assert session.summary.stats is not None  # closed properly, not left for recovery
     assert session.summary.stats.ended.value == "stopped"
     assert len(session.arms[0]) == session.summary.stats.samples > 500
+
+
+def test_a_new_store_folder_is_created_not_reported_as_an_error(qtbot, tmp_path):
+    before = sys.getswitchinterval()
+    make_application()
+    store = tmp_path / "new" / "store"
+    config = AppConfig(backend=BackendChoice(kind="synthetic"), store=store, warm_up_training=False)
+    widget = MainWindow(config)
+    qtbot.addWidget(widget)
+    try:
+        widget.show()
+        widget.start()
+        qtbot.waitUntil(lambda: widget.backend is not None, timeout=30_000)
+        qtbot.wait(500)  # the session list is read off the GUI thread
+        assert store.is_dir()
+        assert not widget.errors.isVisible(), widget.errors.message
+    finally:
+        widget.close()
+        sys.setswitchinterval(before)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from dresscapture.errors import SessionError
 from dresscapture.robots.base import Backend
 from dresscapture.session.live import CaptureStatus
 from dresscapture.session.store import SessionStore
@@ -72,6 +73,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self._warm_task: Task | None = None
 
         self.errors = ErrorBanner()
+        try:
+            self.store.create()  # a new store starts empty: the first recording goes there
+        except SessionError as error:
+            self.errors.show_error(str(error))
         self.record = RecordPage()
         self.sessions = SessionBrowser(self.store, operator=config.operator)
         self.training_process = TrainingProcess()
