@@ -159,7 +159,8 @@ def _replay_twin(
     from dresscapture.robots.sim import SimBackend, SimConfig
     from dresscapture.sim.trial import Keypoints, measure_keypoints, replay_on_twin, twin_trial
 
-    psi_deg = args.psi if args.psi is not None else float(policy_psi_middle(policy))
+    # Default: the middle of the elbow angles the policy was trained on.
+    psi_deg = args.psi if args.psi is not None else float(np.rad2deg(np.mean(policy.psi_range)))
     config = SimConfig.posture(psi_deg, args.garment, realtime=args.realtime, seed=args.seed)
     arms = (0,) if args.single_arm else (0, 1)
 
@@ -198,12 +199,6 @@ def _replay_twin(
     state = "the garment fell off" if trial.outcome.fell_off else "garment on the arm"
     print(f"dressing effectiveness {100 * trial.outcome.effectiveness:.1f} % ({state})")
     return 0 if trial.replay.ok else 3
-
-
-def policy_psi_middle(policy: BimanualPolicy) -> float:
-    """The middle of the elbow angles a policy was trained on, degrees."""
-    psis = [d.psi for d in policy.report.demonstrations]
-    return float(np.rad2deg(0.5 * (min(psis) + max(psis))))
 
 
 def _run(
