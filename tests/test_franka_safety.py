@@ -115,6 +115,17 @@ def test_a_version_1_file_loads_with_the_defaults_and_a_note(tmp_path):
     path.write_text(json.dumps(document))
     with pytest.raises(BackendError, match='"collision" section is missing'):
         load_robot_file(path, require_calibration=False)
+    # A section newer than the file's version is refused, not read under the old meaning.
+    for version, section in ((1, "collision"), (2, "end_effector")):
+        newer = json.loads(write_template(tmp_path / f"v{version}.json").read_text())
+        newer["format_version"] = version
+        if version == 1:
+            del newer["end_effector"]
+        (tmp_path / f"v{version}.json").write_text(json.dumps(newer))
+        with pytest.raises(
+            BackendError, match=f'"{section}" section needs "format_version" {version + 1}'
+        ):
+            load_robot_file(tmp_path / f"v{version}.json", require_calibration=False)
 
 
 # -- the end effector and the hand's stroke ------------------------------------------------

@@ -40,9 +40,10 @@ from __future__ import annotations
 import json
 import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,6 +62,7 @@ _READABLE = (1, 2, FORMAT_VERSION)
 
 #: Settings of :class:`FrankaConfig` a robot file may set besides the arms and thresholds.
 _SHARED = {f.name for f in fields(FrankaConfig)} - {"arms", "collision", "end_effector"}
+_Section = TypeVar("_Section")
 _NUMBER_LIST = re.compile(r"\[\s*([-0-9.,\s]+?)\s*\]")
 #: Settings of earlier versions that no longer exist, and what replaced them.
 _RETIRED = {
@@ -146,44 +148,20 @@ def load_robot_file(path: str | os.PathLike[str], *, require_calibration: bool =
             f"{_RETIRED[retired[0]]}: copy the section from a file `dresscapture robot init` "
             "writes and set your values there"
         )
-    notes = []
-    if version == 1:
-        if "collision" in document:
-            raise BackendError(f'{source}: a "collision" section needs "format_version" 2 or later')
-        collision = CollisionThresholds()
-        notes.append(
-            f"{source} is a version 1 robot file without collision thresholds: using the "
-            "defaults (hold and replay 20, 20, 18, 18, 16, 14, 12 N m per joint and 20, 20, 20 "
-            'N / 25, 25, 25 N m; guiding 100). To set them, add the "collision" section of a '
-            f'file `dresscapture robot init` writes and set "format_version": {FORMAT_VERSION}'
-        )
-    elif "collision" not in document:
-        raise BackendError(
-            f'{source}: the "collision" section is missing; copy it from a file '
-            "`dresscapture robot init` writes"
-        )
-    else:
-        collision = CollisionThresholds.from_dict(document["collision"], str(source))
-    if version < 3:
-        if "end_effector" in document:
-            raise BackendError(
-                f'{source}: an "end_effector" section needs "format_version": {FORMAT_VERSION}'
-            )
-        end_effector = EndEffector()
-        notes.append(
-            f"{source} is a version {version} robot file without an end_effector section: "
-            "each arm must report the Franka Hand at connect (0.73 kg, centre of mass (-0.01, "
-            "0, 0.03) m, TCP 0.1034 m from the flange turned -45°, stroke 80 mm). To expect "
-            'another tool, add the "end_effector" section of a file `dresscapture robot init` '
-            f'writes and set "format_version": {FORMAT_VERSION}'
-        )
-    elif "end_effector" not in document:
-        raise BackendError(
-            f'{source}: the "end_effector" section is missing; copy it from a file '
-            "`dresscapture robot init` writes"
-        )
-    else:
-        end_effector = EndEffector.from_dict(document["end_effector"], str(source))
+    notes: list[str] = []
+    collision = _section(
+        document, source, notes, "collision", since=2, parse=CollisionThresholds.from_dict,
+        default=CollisionThresholds(),
+        missing="without collision thresholds: using the defaults (hold and replay 20, 20, 18, "
+        "18, 16, 14, 12 N m per joint and 20, 20, 20 N / 25, 25, 25 N m; guiding 100). To set them",
+    )  # fmt: skip
+    end_effector = _section(
+        document, source, notes, "end_effector", since=3, parse=EndEffector.from_dict,
+        default=EndEffector(),
+        missing="without an end_effector section: each arm must report the Franka Hand at "
+        "connect (0.73 kg, centre of mass (-0.01, 0, 0.03) m, TCP 0.1034 m from the flange "
+        "turned -45°, stroke 80 mm). To expect another tool",
+    )  # fmt: skip
     calibration_path = source.parent / str(document.get("calibration", "calibration.json"))
     arms = document.get("arms")
     if not isinstance(arms, list):
@@ -232,3 +210,40 @@ def load_robot_file(path: str | os.PathLike[str], *, require_calibration: bool =
         tool_offset=offset,
         notes=tuple(notes),
     )
+
+
+def _section(
+    document: dict[str, Any],
+    source: Path,
+    notes: list[str],
+    name: str,
+    *,
+    since: int,
+    parse: Callable[[Any, str], _Section],
+    default: _Section,
+    missing: str,
+) -> _Section:
+    """The robot file's section ``name``, which format version ``since`` introduced.
+
+    A file of an earlier version must not have it and gets ``default``, with a note: ``missing``
+    says what the default means, up to the purpose of adding the section (the note goes on
+    with how); a file of that version or later must have it.
+    """
+    version = document["format_version"]
+    if version < since:
+        if name in document:
+            raise BackendError(
+                f'{source}: a "{name}" section needs "format_version" {since} or later'
+            )
+        notes.append(
+            f"{source} is a version {version} robot file {missing}, add the "
+            f'"{name}" section of a file `dresscapture robot init` writes and set '
+            f'"format_version": {FORMAT_VERSION}'
+        )
+        return default
+    if name not in document:
+        raise BackendError(
+            f'{source}: the "{name}" section is missing; copy it from a file '
+            "`dresscapture robot init` writes"
+        )
+    return parse(document[name], str(source))
