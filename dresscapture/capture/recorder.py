@@ -233,11 +233,13 @@ class Recorder:
         name: str,
         *,
         arm: int = 0,
-        tool_offset: ArrayLike = (0.0, 0.0, 0.0),
+        tool_offset: ArrayLike | None = None,
         stillness: Stillness | None = None,
     ) -> Keypoint:
         """Take keypoint ``name`` at ``arm``'s tool tip once it holds still (the operator
         confirmed it): the mean over the still stretch (:mod:`~dresscapture.capture.stillness`).
+        ``tool_offset`` (end-effector frame, m) defaults to the backend's
+        (:attr:`Backend.tool_offset`: the real pair's robot file sets it).
 
         Raises :class:`~dresscapture.capture.stillness.NotSettledError` (a
         :class:`GeometryError`) when the arm does not settle within ``stillness.timeout`` s of
@@ -252,6 +254,8 @@ class Recorder:
         if state is None:
             raise SessionError("no robot state yet; start the recorder first")
         step = self._keypoint_step
+        if tool_offset is None:
+            tool_offset = self.backend.tool_offset
         if threading.current_thread() in self._threads:
             keypoint = step.take(name, state, arm=arm, tool_offset=tool_offset)
         else:

@@ -281,6 +281,13 @@ class Backend(ABC):
         """The current mode."""
 
     @property
+    def tool_offset(self) -> FloatArray:
+        """Where a touching arm's tool tip is, in its end-effector frame (3,), m: the point
+        keypoints are taken at (:meth:`Recorder.capture_keypoint`). Zero: the end effector
+        itself (the twin's and the synthetic arms' keypoints are their end effectors)."""
+        return np.zeros(3)
+
+    @property
     def consumer_priority(self) -> int:
         """Realtime (FIFO) priority for the threads that consume this backend's states (a
         recorder's), 0 for normal scheduling.

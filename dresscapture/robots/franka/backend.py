@@ -34,6 +34,7 @@ from dresscapture.robots.base import (
     ArmState,
     Backend,
     BackendInfo,
+    FloatArray,
     Gripper,
     Mode,
     RobotState,
@@ -109,6 +110,11 @@ class FrankaBackend(Backend):
     @property
     def connected(self) -> bool:
         return self._connected
+
+    @property
+    def tool_offset(self) -> FloatArray:
+        """The robot file's tool offset (:attr:`FrankaConfig.tool_offset`)."""
+        return np.array(self.config.tool_offset)
 
     @property
     def consumer_priority(self) -> int:

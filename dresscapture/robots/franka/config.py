@@ -122,6 +122,10 @@ class FrankaConfig:
     """What each arm must report as mounted at connect (Desk → Settings → End effector) and
     the hand's stroke: by default the Franka Hand
     (:mod:`~dresscapture.robots.franka.end_effector`)."""
+    tool_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """The touching point of the tool used for keypoints and calibration, in the end-effector
+    frame, m (the robot file's ``tool_offset``): every keypoint the arms touch, in the CLI and in
+    the app, is taken there (:attr:`FrankaBackend.tool_offset`)."""
     home_hands: bool = False
     """Home each hand at connect before its stroke is checked (the fingers close and open
     fully, so only with nothing and no one between them: ``robot check --home``). Off, the
@@ -152,6 +156,12 @@ class FrankaConfig:
             raise BackendError(
                 f"switch_interval must be in (0, 0.005] s or null, got {self.switch_interval}"
             )
+        offset = np.asarray(self.tool_offset, dtype=np.float64)
+        if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+            raise BackendError(
+                f"tool_offset must be three numbers in metres, got {self.tool_offset}"
+            )
+        object.__setattr__(self, "tool_offset", tuple(float(v) for v in offset))
         if not (0 <= self.reader_priority <= 98):
             raise BackendError(f"reader_priority must be in 0..98, got {self.reader_priority}")
         if not (1 <= self.waypoint_period_ms <= 1000):

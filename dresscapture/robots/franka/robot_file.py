@@ -61,7 +61,12 @@ FORMAT_VERSION = 3
 _READABLE = (1, 2, FORMAT_VERSION)
 
 #: Settings of :class:`FrankaConfig` a robot file may set besides the arms and thresholds.
-_SHARED = {f.name for f in fields(FrankaConfig)} - {"arms", "collision", "end_effector"}
+_SHARED = {f.name for f in fields(FrankaConfig)} - {
+    "arms",
+    "collision",
+    "end_effector",
+    "tool_offset",
+}
 _Section = TypeVar("_Section")
 _NUMBER_LIST = re.compile(r"\[\s*([-0-9.,\s]+?)\s*\]")
 #: Settings of earlier versions that no longer exist, and what replaced them.
@@ -193,15 +198,22 @@ def load_robot_file(path: str | os.PathLike[str], *, require_calibration: bool =
             )
             for a, pose in zip(arms, poses, strict=True)
         )
-        shared = {k: v for k, v in document.items() if k in _SHARED}
-        config = FrankaConfig(
-            arms=arm_configs, collision=collision, end_effector=end_effector, **shared
-        )
         offset = np.asarray(document.get("tool_offset", [0.0, 0.0, 0.0]), dtype=np.float64)
     except (KeyError, TypeError, ValueError) as error:
         raise BackendError(f"robot file {source} is malformed: {error}") from error
     if offset.shape != (3,) or not np.all(np.isfinite(offset)):
         raise BackendError(f"{source}: tool_offset must be three numbers in metres")
+    try:
+        shared = {k: v for k, v in document.items() if k in _SHARED}
+        config = FrankaConfig(
+            arms=arm_configs,
+            collision=collision,
+            end_effector=end_effector,
+            tool_offset=(float(offset[0]), float(offset[1]), float(offset[2])),
+            **shared,
+        )
+    except (TypeError, ValueError) as error:
+        raise BackendError(f"robot file {source} is malformed: {error}") from error
     return RobotFile(
         path=source,
         config=config,
