@@ -12,12 +12,14 @@ from dresscapture.calibration import load_calibration
 from dresscapture.cli import build_parser, main
 from dresscapture.cli.replay import KEYPOINTS
 from dresscapture.cli.robot import _calibrate, _keypoints
-from dresscapture.errors import GeometryError
+from dresscapture.errors import BackendError, GeometryError
 from dresscapture.policy import BimanualPolicy
 from dresscapture.robots.base import Mode
 from dresscapture.robots.franka import FrankaBackend
 from dresscapture.robots.franka.robot_file import load_robot_file
 from dresscapture.session.reader import read_session
+from dresscapture.session.records import EndReason as SessionEnd
+from dresscapture.session.records import EventKind
 from dresscapture.synthetic import seated_arm, synthetic_demonstrations
 from tests.franka_servers import (
     HANG_GUARD,
@@ -147,3 +149,93 @@ def test_robot_file_check_calibrate_recover_and_replay(sim_pair, tmp_path, capsy
     peaks = [float(line.split("speed ")[1].split(" m/s")[0]) for line in out.splitlines()
              if "peak measured speed" in line]  # fmt: skip
     assert len(peaks) == 2 and max(peaks) < 0.15
+
+
+#: The robot file's tool: a 2 cm pointer along the hand's axis.
+TOOL = np.array([0.0, 0.0, 0.02])
+
+
+class OperatorScript:
+    """What the operator does at each of ``record --backend real``'s prompts: the keypoints
+    touched with arm 1's tool tip, then a demonstration of ``seconds`` on the robot clock."""
+
+    def __init__(self, targets: dict[str, np.ndarray], seconds: float) -> None:
+        self.targets = targets
+        self.seconds = seconds
+        self.steps: list[str] = []
+
+    def ask(self, backend, step: str, text: str) -> None:
+        self.steps.append(step)
+        if step in self.targets:  # the tool tip (TOOL, on the hand's axis) onto the keypoint
+            rotation = backend.read_state().arms[0].ee_pose[:3, :3]
+            move_arm(backend, 0, self.targets[step] - rotation @ TOOL)
+            backend.set_mode(Mode.GUIDING)  # the operator lets go of the arm at the keypoint
+
+    def until_done(self, backend, text: str, done) -> None:
+        self.steps.append("demonstration")
+        until = backend.read_state().time + self.seconds
+        while backend.read_state().time < until and not done(0.05):
+            pass
+
+
+def test_record_on_the_real_pair_takes_the_keypoints_and_the_guided_demonstration(
+    sim_pair, tmp_path
+):
+    from dresscapture.calibration import Calibration, save_calibration
+    from dresscapture.cli import record
+
+    robots = tmp_path / "robots.json"
+    assert main(["robot", "init", str(robots), "--hosts", *sim_pair.hosts]) == 0
+    document = json.loads(robots.read_text())
+    document["stall_timeout"] = STALL_TIMEOUT
+    document["tool_offset"] = TOOL.tolist()
+    robots.write_text(json.dumps(document, indent=2))
+    poses = np.stack([base_pose(0), base_pose(1)])
+    save_calibration(
+        tmp_path / "calibration.json",
+        Calibration(names=("left", "right"), base_poses=poses, residual=0.0, world_points=MARKS),
+    )
+    person = {"wrist": [0.33, 0.1, 0.80], "elbow": [0.45, 0.1, 0.86], "shoulder": [0.57, 0.1, 0.80]}
+    targets = {name: np.array(point) for name, point in person.items()}
+    store = tmp_path / "sessions"
+    argv = ["record", "--backend", "real", "--robot-file", str(robots), "--no-realtime"]
+    argv += ["--store", str(store), "--subject", "S01", "--no-progress"]
+
+    # franky-sim's hands hold nothing: the grasp on the garment fails, naming both arms, before
+    # anything is recorded.
+    script = OperatorScript(targets, seconds=1.0)
+    with pytest.raises(BackendError, match="arm 1 and arm 2 closed on nothing"):
+        record.run(build_parser().parse_args(argv), prompts=script)
+    assert script.steps == ["garment"]
+    assert not list(store.glob("**/*.mcap"))
+
+    # With the garment held by clamps instead of hands ("gripper": false), the operator touches
+    # the keypoints and demonstrates; the session has both arms, the keypoints and ψ.
+    for arm in document["arms"]:
+        arm["gripper"] = False
+    robots.write_text(json.dumps(document, indent=2))
+    script = OperatorScript(targets, seconds=3.0)
+    assert record.run(build_parser().parse_args(argv), prompts=script) == 0
+    assert script.steps == ["wrist", "elbow", "shoulder", "demonstration"]
+    (path,) = store.glob("**/*.mcap")
+    session = read_session(path)
+    assert (
+        session.summary.trial.kind == "demonstration" and session.summary.trial.subject.id == "S01"
+    )
+    assert session.summary.trial.garment.armscye_circumference == 0.45  # the paper's tight shirt
+    keypoints = session.summary.keypoints
+    assert keypoints is not None
+    for name, point in targets.items():
+        touched = getattr(keypoints, name)
+        assert touched.arm == 0  # at the robot file's tool tip, the app's default too
+        np.testing.assert_allclose(touched.tool_offset, TOOL)
+        assert np.linalg.norm(touched.position - point) < 0.003
+    assert abs(np.rad2deg(keypoints.psi) - 126.9) < 1.0
+    assert session.summary.samples > 0 and all(
+        len(arm) == session.summary.samples for arm in session.arms
+    )
+    assert session.summary.ended is SessionEnd.COMPLETED
+    # The demonstration is marked from its prompt to the operator's Enter: the 3 s of robot time.
+    start, end = session.demonstration_span()
+    assert session.event_times(EventKind.DEMONSTRATION_START) == [start]
+    assert 3.0 <= end - start < 3.5

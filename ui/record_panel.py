@@ -9,6 +9,7 @@ from __future__ import annotations
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from dresscapture.session.live import CaptureState, CaptureStatus
+from dresscapture.session.records import PAPER_ARMSCYE
 
 #: Keys of the record controls (shown on the buttons).
 KEYS = {
@@ -23,7 +24,7 @@ KEY_NAMES = {"start": "R", "stop": "Space", "discard": "Del", "rerecord": "N", "
              "gripper": "G"}  # fmt: skip
 
 #: Armscye circumference of each garment, m (the paper's 45 cm tight and 55 cm loose).
-GARMENTS = {"tight": 0.45, "loose": 0.55}
+GARMENTS = PAPER_ARMSCYE
 
 
 class RecordPanel(QtWidgets.QGroupBox):

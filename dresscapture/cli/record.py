@@ -1,33 +1,52 @@
 """``dresscapture record``: record trials from a backend into the session store.
 
 One MCAP file per trial. The synthetic backend is guided by the synthetic dresser (it touches
-the keypoints, then dresses); the twin by its scripted expert. A recording ends when the driver
-finishes, after ``--duration`` seconds, or on Ctrl-C (recorded as a stop-button event).
+the keypoints, then dresses); the twin by its scripted expert; the real FR3 pair by the operator,
+as in the app: the hands grasp the garment, both arms go into guiding mode, the operator touches
+the person's wrist, elbow and shoulder with one arm's tool tip (Enter at each), then demonstrates
+the dressing with both arms and presses Enter. A recording ends when the driver finishes (the
+operator's Enter on the real pair), after ``--duration`` seconds, or on Ctrl-C (recorded as a
+stop-button event).
 
 Example::
 
     $ dresscapture record --backend synthetic --store sessions --duration 20 --trials 3
     $ dresscapture record --backend sim --store sessions --garment loose
     $ dresscapture record --backend sim --live          # watch it in Foxglove: ws://localhost:8765
+    $ dresscapture record --backend real --robots robots.json --subject S07 --operator ab
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import queue
 import sys
+import threading
 import time
 from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 from tqdm import tqdm
 
 from dresscapture.capture import Recorder, RecordingResult, prepare_recording_process
-from dresscapture.errors import BackendError
-from dresscapture.robots.base import Backend, Mode, grasp_garment
+from dresscapture.capture.stillness import NotSettledError
+from dresscapture.cli.replay import KEYPOINTS
+from dresscapture.cli.robot import add_robot_file_argument, arm_number
+from dresscapture.errors import BackendError, GeometryError, SessionError
+from dresscapture.robots.base import Backend, Mode, arm_label, grasp_garment
 from dresscapture.session.live import CaptureState, LiveUpdate
 from dresscapture.session.live_server import DEFAULT_PORT, LiveServer
-from dresscapture.session.records import EndReason, EventKind, Garment, Subject, TrialInfo
+from dresscapture.session.records import (
+    PAPER_ARMSCYE,
+    EndReason,
+    EventKind,
+    Garment,
+    Subject,
+    TrialInfo,
+)
 from dresscapture.session.store import SessionStore, resolve_store
 from dresscapture.stopsignals import describe_stop, held
 
@@ -45,7 +64,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--backend", choices=("sim", "synthetic"), required=True)
+    parser.add_argument(
+        "--backend",
+        choices=("sim", "synthetic", "real"),
+        required=True,
+        help="sim: the MuJoCo twin and its expert; synthetic: a generated dresser; real: the "
+        "FR3 pair named by --robots, guided by the operator",
+    )
     parser.add_argument(
         "--store", help="session store folder (default $DRESSCAPTURE_STORE or sessions/)"
     )
@@ -70,8 +95,17 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "--armscye-circumference",
         type=float,
-        help="metres (synthetic; default 0.30 — the twin's garment has its own)",
+        help="metres (synthetic: default 0.30; real: default the paper's garment, 0.45 tight, "
+        "0.55 loose; the twin's garment has its own)",
     )
+    parser.add_argument(
+        "--keypoint-arm",
+        type=arm_number,
+        default=0,
+        metavar="{1,2}",
+        help="real: the arm whose tool tip touches the person's keypoints (default 1)",
+    )
+    add_robot_file_argument(parser)
     parser.add_argument("--operator", default="", help="who recorded")
     parser.add_argument("--subject", default="", help="pseudonymous subject id")
     parser.add_argument("--notes", default="")
@@ -86,6 +120,129 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         f"{DEFAULT_PORT} unless given; open ws://localhost:PORT in Foxglove",
     )
     parser.set_defaults(func=run)
+
+
+class Prompts(Protocol):
+    """Where the operator of the real pair confirms each step (the terminal; a test's script)."""
+
+    def ask(self, backend: Backend, step: str, text: str) -> None:
+        """Return once the operator did ``step`` (``"garment"`` or a keypoint's name)."""
+
+    def until_done(self, backend: Backend, text: str, done: Callable[[float], bool]) -> None:
+        """Return once the operator says the demonstration is over, or ``done(wait)`` (which
+        waits up to ``wait`` s for the recording to end) is True: the recording ended or ran out
+        of time."""
+
+
+class TerminalPrompts:
+    """The operator answers at the terminal: Enter confirms a step and ends a demonstration.
+
+    One thread reads the lines, so an Enter that arrives while the recording already ended by
+    itself is not left to answer the next question unasked.
+    """
+
+    def __init__(self) -> None:
+        self._lines: queue.Queue[str | None] = queue.Queue()
+        self._reader: threading.Thread | None = None
+
+    def _next_line(self, timeout: float | None) -> bool:
+        """True when a line came within ``timeout``; raises if the terminal is closed."""
+        if self._reader is None:
+            self._reader = threading.Thread(target=self._read, name="record-terminal", daemon=True)
+            self._reader.start()
+        try:
+            line = self._lines.get(timeout=timeout)
+        except queue.Empty:
+            return False
+        if line is None:
+            self._lines.put(None)  # closed stays closed for every later question
+            raise BackendError(
+                "the terminal closed (no input): `record --backend real` asks the operator at "
+                "each step; run it in a terminal, or record in the app (`dresscapture gui "
+                "--backend real`)"
+            )
+        return True
+
+    def _read(self) -> None:
+        for line in sys.stdin:
+            self._lines.put(line)
+        self._lines.put(None)
+
+    def ask(self, backend: Backend, step: str, text: str) -> None:
+        while self._next_line(0.0):  # answers typed before the question do not count
+            pass
+        tqdm.write(f"{text}, then press Enter", file=sys.stdout)
+        self._next_line(None)
+
+    def until_done(self, backend: Backend, text: str, done: Callable[[float], bool]) -> None:
+        tqdm.write(f"{text}; press Enter when done", file=sys.stdout)
+        while not done(0.0):
+            if self._next_line(0.1):
+                return
+
+
+def _real(
+    args: argparse.Namespace, seed: int, prompts: Prompts
+) -> tuple[Backend, TrialInfo, _Procedure]:
+    from dresscapture.cli.robot import open_pair
+
+    backend, robot_file = open_pair(args)
+    circumference = args.armscye_circumference or PAPER_ARMSCYE[args.garment]
+    trial = _trial(args, Garment(kind=args.garment, armscye_circumference=circumference))
+    arm = args.keypoint_arm
+    arm_name = f"{arm_label(arm)} {robot_file.config.arms[arm].name!r}"
+
+    def procedure(recorder: Recorder) -> str:
+        deadline = None if args.duration is None else time.monotonic() + args.duration
+        pending = list(KEYPOINTS)
+        while pending and not recorder.ended:
+            keypoint = pending[0]
+            text = f"hold the tool tip of {arm_name} on the person's {keypoint}"
+            prompts.ask(backend, keypoint, text)
+            try:
+                # At the robot file's tool offset (the backend's), as the app takes them.
+                taken = recorder.capture_keypoint(keypoint, arm=arm)
+            except NotSettledError as error:  # the same point again, held still
+                tqdm.write(f"  {error}", file=sys.stdout)
+                continue
+            except GeometryError as error:  # wrist, elbow and shoulder do not make a frame
+                tqdm.write(f"  {error}: touch all three again", file=sys.stdout)
+                pending = list(KEYPOINTS)
+                continue
+            except SessionError:
+                if recorder.ended:  # a fault ended it: the recording's end says which
+                    return ""
+                raise
+            pending.pop(0)
+            position = np.round(taken.position, 4).tolist()
+            tqdm.write(f"  {keypoint}: {position} m (world)", file=sys.stdout)
+
+        def done(wait: float) -> bool:
+            if deadline is not None and time.monotonic() >= deadline:
+                return True
+            return recorder.wait(wait) or recorder.ended
+
+        if recorder.ended:
+            return ""
+        recorder.mark(EventKind.DEMONSTRATION_START, "operator guides both arms")
+        prompts.until_done(backend, "demonstrate the dressing with both arms", done)
+        if recorder.ended:  # a fault or a lost arm ended it: the recording's end says which
+            return ""
+        recorder.mark(EventKind.DEMONSTRATION_END, "")
+        if deadline is not None and time.monotonic() >= deadline:
+            return f"stopped by --duration after {args.duration:g} s"
+        return ""
+
+    return backend, trial, procedure
+
+
+def _prepare_real(backend: Backend, prompts: Prompts, config_arms: tuple[bool, ...]) -> None:
+    """The garment into the hands that the robot file gives a gripper, then guiding mode."""
+    hands = tuple(arm for arm, has_hand in enumerate(config_arms) if has_hand)
+    if hands:
+        labels = " and ".join(arm_label(arm) for arm in hands)
+        prompts.ask(backend, "garment", f"put the garment's edge between the fingers of {labels}")
+        grasp_garment(backend, hands)  # refuses to go on when a hand closed on nothing
 
 
 def _synthetic(args: argparse.Namespace, seed: int) -> tuple[Backend, TrialInfo, _Procedure]:
@@ -150,13 +307,19 @@ def _record_trial(
     seed: int,
     number: int,
     live: LiveServer | None,
+    prompts: Prompts,
 ) -> RecordingResult:
     """Record trial ``number`` (1-based) of ``args.trials``, served on ``live`` if given."""
-    make = _twin if args.backend == "sim" else _synthetic
-    backend, trial, procedure = make(args, seed)
+    if args.backend == "real":
+        backend, trial, procedure = _real(args, seed, prompts)
+    else:
+        backend, trial, procedure = (_twin if args.backend == "sim" else _synthetic)(args, seed)
     with backend:
         if args.backend == "synthetic":  # the twin's expert grasps the garment itself
             grasp_garment(backend)  # refuses to go on when a hand closed on nothing
+        elif args.backend == "real":
+            config = backend.config  # type: ignore[attr-defined]
+            _prepare_real(backend, prompts, tuple(a.gripper for a in config.arms))
         backend.set_mode(Mode.GUIDING)
         recorder = Recorder(backend, store, trial=trial, live=live)
         # The trial out of the total, seconds recorded (of --duration when given), and the
@@ -209,6 +372,9 @@ def _record_trial(
             bar.close()
             if started:
                 result = recorder.stop(reason, note)
+            if args.backend == "real":  # the released arms hold where the demonstration ended
+                with contextlib.suppress(BackendError):  # a fault: the arms refuse until recovered
+                    backend.set_mode(Mode.HOLD)
     if note:
         print(f"{result.session_id}: {note}")
     if stop is not None:  # the file is closed and indexed; the command still ends as stopped
@@ -217,7 +383,7 @@ def _record_trial(
     return result
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace, prompts: Prompts | None = None) -> int:
     # The live server's threads start first, at normal priority: the recording's threads,
     # started after prepare_recording_process, always come before them.
     live = LiveServer(args.live) if args.live is not None else None
@@ -225,13 +391,13 @@ def run(args: argparse.Namespace) -> int:
         prepare_recording_process()
         if live is not None:
             print(f"live view: open {live.url} in Foxglove (Open connection → Foxglove WebSocket)")
-        return _record_all(args, live)
+        return _record_all(args, live, prompts or TerminalPrompts())
     finally:
         if live is not None:
             live.stop()
 
 
-def _record_all(args: argparse.Namespace, live: LiveServer | None) -> int:
+def _record_all(args: argparse.Namespace, live: LiveServer | None, prompts: Prompts) -> int:
     if args.trials < 1:
         raise BackendError(f"--trials must be at least 1, got {args.trials}")
     if args.psi:
@@ -242,7 +408,7 @@ def _record_all(args: argparse.Namespace, live: LiveServer | None) -> int:
         raise BackendError(f"--duration must be positive, got {args.duration}")
     store = SessionStore(resolve_store(args.store))
     for k in range(args.trials):
-        result = _record_trial(args, store, args.seed + k, k + 1, live)
+        result = _record_trial(args, store, args.seed + k, k + 1, live, prompts)
         print(result.summary_line())
         if result.stats.ended.abnormal:
             print(f"dresscapture record: {result.stats.message}", file=sys.stderr)

@@ -41,7 +41,12 @@ _log = logging.getLogger(__name__)
 def add_robot_file_argument(parser: argparse.ArgumentParser) -> None:
     """``--robots PATH`` and ``--no-realtime``, shared by every command that opens the arms."""
     parser.add_argument(
-        "--robots", type=Path, default=Path("robots.json"), help="robot file (see `robot init`)"
+        "--robots",
+        "--robot-file",
+        dest="robots",
+        type=Path,
+        default=Path("robots.json"),
+        help="robot file (see `robot init`)",
     )
     parser.add_argument(
         "--no-realtime",
@@ -148,7 +153,7 @@ def _calibrate(
     return 0
 
 
-def _arm_index(text: str) -> int:
+def arm_number(text: str) -> int:
     """``--arm 1`` or ``--arm 2`` (the paper's numbering) as the 0-based index the code uses."""
     if text not in ("1", "2"):
         raise argparse.ArgumentTypeError(f"arms are 1 and 2, got {text!r}")
@@ -224,7 +229,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_robot_file_argument(keypoints)
     keypoints.add_argument(
         "--arm",
-        type=_arm_index,
+        type=arm_number,
         default=0,
         metavar="{1,2}",
         help="touching arm, 1 or 2 as in the paper (default 1)",

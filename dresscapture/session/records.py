@@ -99,6 +99,10 @@ def _opt_float(data: Mapping[str, str], key: str) -> float | None:
     return float(text) if text else None
 
 
+#: The paper's garments' armscye circumference, m: the tight shirt's 45 cm, the loose vest's 55 cm.
+PAPER_ARMSCYE = {"tight": 0.45, "loose": 0.55}
+
+
 @dataclass(frozen=True)
 class Garment:
     """The garment of a trial."""
