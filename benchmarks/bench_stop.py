@@ -1,14 +1,17 @@
-"""Stop latency of the real-arm backend: both arms' stop commands, parallel against sequential.
+"""Stop latency of the real-arm backend: both arms' stops together, against one after the other.
 
 Against two simulated FR3 arms (franky-sim, one process, loopback), each round starts the
 zero-torque controller on both arms and stops them:
 
-* ``FrankaBackend.stop()`` — both commands released together from two waiting threads;
-* the reference — the two arms' ``stop`` called one after the other in this thread.
+* ``FrankaBackend.stop()`` — one waiting realtime thread starts both arms' stop motions (an
+  asynchronous hand-over each), then waits until both are at rest (``robot.stop()`` as the
+  fallback; ``FrankaBackend._halt_all``);
+* the reference — each arm's ``halt`` (start, then wait until at rest) one after the other in
+  this thread.
 
-For each, the time from the request until the *second* arm's command went out ("send") and
-until both were acknowledged ("ack"). Target (issue 5): the command reaches both arms within
-one control cycle (1 ms). Run from the repository root:
+For each, the time from the request until the *second* arm's stop went out ("sent") and until
+both were at rest, their stop motions ended ("at rest"). Target (issue 5): the stop reaches
+both arms within one control cycle (1 ms). Run from the repository root:
 
     $ python benchmarks/bench_stop.py [--rounds 30]
 """
@@ -63,22 +66,22 @@ def main() -> None:
                 time.sleep(0.05)
                 first, second = robot._arms  # the reference: one after the other
                 start = time.monotonic()
-                first.stop()
+                first.halt()
                 sent = time.monotonic()
-                second.stop()
+                second.halt()
                 done = time.monotonic()
                 serial_send.append(sent - start)
                 serial_ack.append(done - start)
     finally:
         server.kill()
-    print(f"parallel stop, second arm sent: {_ms(parallel_send)}")
-    print(f"parallel stop, both acknowledged: {_ms(parallel_ack)}")
-    print(f"sequential stop, second arm sent: {_ms(serial_send)}")
-    print(f"sequential stop, both acknowledged: {_ms(serial_ack)}")
+    print(f"together (stop()), second arm sent: {_ms(parallel_send)}")
+    print(f"together (stop()), both at rest: {_ms(parallel_ack)}")
+    print(f"one after the other, second arm sent: {_ms(serial_send)}")
+    print(f"one after the other, both at rest: {_ms(serial_ack)}")
     ratio = statistics.median(serial_send) / statistics.median(parallel_send)
     within = sum(v < 0.001 for v in parallel_send) / len(parallel_send)
-    print(f"second arm's command goes out {ratio:.1f}x sooner in parallel (median)")
-    print(f"parallel: {within * 100:.0f} % of stops reached both arms within one cycle (1 ms)")
+    print(f"second arm's stop goes out {ratio:.1f}x sooner with stop() (median)")
+    print(f"stop(): {within * 100:.0f} % of stops reached both arms within one cycle (1 ms)")
 
 
 if __name__ == "__main__":

@@ -182,7 +182,10 @@ def test_stop_during_replay_halts_both_arms_within_a_cycle(robot):
     assert result.reason is EndReason.STOPPED
     assert robot.last_stop is not None
     spreads = [robot.last_stop.send_spread]
-    assert result.stop_latency is not None and result.stop_latency < 0.1
+    # Both arms ramped down with franky's stop motion (the bound on its distance at the speed
+    # cap: test_franka_safety.py); the replay waited until both were at rest.
+    assert [arm.last_stop_motion for arm in robot._arms] == ["CartesianStopMotion"] * 2
+    assert result.stop_latency is not None and result.stop_latency >= robot.last_stop.latency
     assert robot.mode is Mode.HOLD
     # Both arms were moving when stopped and are at rest right after.
     assert result.peak_speed.min() > 0.02

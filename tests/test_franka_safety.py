@@ -35,7 +35,14 @@ from dresscapture.robots.franka.end_effector import (
 from dresscapture.robots.franka.messages import explain_connect, explain_motion
 from dresscapture.robots.franka.robot_file import FORMAT_VERSION, load_robot_file, write_template
 from tests.franka_recording import RecordingSim, generator_output
-from tests.franka_servers import base_pose, move_arm, wait_still, wall_timeout
+from tests.franka_servers import (
+    HANG_GUARD,
+    base_pose,
+    move_arm,
+    wait_robot_time,
+    wait_still,
+    wall_timeout,
+)
 
 SCALED = [20.0, 20.0, 18.0, 18.0, 16.0, 14.0, 12.0]  # libfranka communication_test.cpp
 
@@ -318,6 +325,24 @@ def test_each_mode_sends_its_thresholds_to_each_robot_before_its_motion(recordin
         assert sent(recording_pair, count) == [(hosts[0], thresholds.hold)]
 
 
+def diagonal_move(backend, length: float, cap: float):
+    """Arm 1 at rest, then a straight move of ``length`` m as one far waypoint along the
+    diagonal of its end effector's frame — where franky's per-axis generator reaches the true
+    cap — at 0.96 of ``cap`` on average (what ``follow()`` accepts)."""
+    from dresscapture.robots.base import TimedPath
+
+    backend.set_mode(Mode.HOLD)
+    wait_still(backend, 0)
+    state = backend.read_state()
+    start = state.arms[0].ee_position
+    diagonal = state.arms[0].ee_pose[:3, :3] @ (np.ones(3) / np.sqrt(3.0))
+    return TimedPath(
+        times=np.array([0.0, length / (0.96 * cap)]),
+        positions=np.stack([start, start + length * diagonal])[None],
+        arms=(0,),
+    )
+
+
 @pytest.mark.franky_sim
 @pytest.mark.timeout(180)
 def test_true_speed_stays_under_the_cap_on_a_diagonal_the_generator_times(recording_pair):
@@ -329,23 +354,13 @@ def test_true_speed_stays_under_the_cap_on_a_diagonal_the_generator_times(record
     robot receives (libfranka's low-pass filter inverted), against the robot clock of the state
     each answers; not on the simulated arm, whose following lags and catches up when a command
     comes late (see tests/franka_recording.py)."""
-    from dresscapture.robots.base import TimedPath
-
     cap = 0.25
     host = recording_pair.hosts[0]
     with FrankaBackend(config(recording_pair.hosts, max_speed=cap)) as backend:
-        backend.set_mode(Mode.HOLD)
-        wait_still(backend, 0)
-        state = backend.read_state()
-        start = state.arms[0].ee_position
-        diagonal = state.arms[0].ee_pose[:3, :3] @ (np.ones(3) / np.sqrt(3.0))
         length = 0.1
-        duration = length / (0.96 * cap)  # what follow() accepts: 0.96 of the cap on average
-        path = TimedPath(
-            times=np.array([0.0, duration]),
-            positions=np.stack([start, start + length * diagonal])[None],
-            arms=(0,),
-        )
+        path = diagonal_move(backend, length, cap)
+        start, duration = path.positions[0, 0], path.duration
+        diagonal = (path.positions[0, -1] - start) / length
         before = len(recording_pair.commands(host))
         backend.follow(path)
         deadline = time.monotonic() + wall_timeout(backend, duration + 2.0)
@@ -379,6 +394,82 @@ def test_true_speed_stays_under_the_cap_on_a_diagonal_the_generator_times(record
     assert peak <= cap, f"true peak speed {peak:.4f} m/s exceeds the cap {cap} m/s"
     # The generator really ran all three axes at their limit (one axis alone gives cap/sqrt(3)).
     assert peak > 0.9 * cap
+
+
+def ruckig_stop(speed: float, acceleration: float, jerk: float) -> tuple[float, float]:
+    """Duration (s) and distance (m) of a jerk-limited stop from ``speed`` along one axis, the
+    time-optimal profile under ``acceleration`` and ``jerk`` (Ruckig's, which franky's stop
+    motions run): the acceleration ramps to its limit (or as far as the speed allows), holds,
+    ramps back; the profile is symmetric, so the distance is ``speed * duration / 2``."""
+    if speed >= acceleration**2 / jerk:
+        duration = speed / acceleration + acceleration / jerk
+    else:
+        duration = 2.0 * np.sqrt(speed / jerk)
+    return duration, speed * duration / 2.0
+
+
+@pytest.mark.franky_sim
+@pytest.mark.timeout(HANG_GUARD)
+def test_the_stop_button_at_the_speed_cap_ramps_down_with_a_stop_motion(recording_pair):
+    """``backend.stop()`` (the app's STOP, Ctrl+C in ``replay``) while an arm runs at the cap,
+    along the diagonal where franky's per-axis generator reaches it: the arm ends with franky's
+    ``CartesianStopMotion`` under the backend's limits, not ``robot.stop()``'s preemption. The
+    stop distance is measured on the generator's commands (tests/franka_recording.py) from the
+    first decelerating command to rest, and on the simulated arm from the stop request."""
+    cap = 0.25
+    host = recording_pair.hosts[0]
+    with FrankaBackend(config(recording_pair.hosts, max_speed=cap)) as backend:
+        length = 0.3
+        path = diagonal_move(backend, length, cap)
+        duration = path.duration
+        before = len(recording_pair.commands(host))
+        backend.follow(path)
+        wait_robot_time(backend, 0.6 * duration)  # at the cap, well before the end
+        at_request = backend.read_state().arms[0].ee_position
+        backend.stop()
+        report = backend.last_stop
+        assert backend._arms[0].last_stop_motion == "CartesianStopMotion"
+        assert backend.mode is Mode.HOLD
+        rest = wait_still(backend, 0)
+    commands = recording_pair.commands(host)[before - 1 :]
+    ms, positions = generator_output(commands)
+    speeds = np.linalg.norm(np.diff(positions, axis=0), axis=-1) / (np.diff(ms) / 1000.0)
+    window = 10  # commands: speeds over 10 ms, as the cap is judged
+    smooth = np.convolve(speeds, np.ones(window) / window, mode="valid")
+    cruise = float(smooth.max())
+    peak_at = int(np.argmax(smooth))
+    # The stop motion: from the last command at cruise speed to the first at rest. franky's
+    # CartesianStopMotion is a waypoint motion to the pose it started at (a relative target of
+    # zero, include/franky/motion/stop_motion.hpp): it brakes under the limits, overshooting
+    # that pose, and comes back to it. How far it runs past it is the stop distance.
+    slowing = peak_at + int(np.flatnonzero(smooth[peak_at:] < 0.98 * cruise)[0])
+    resting = slowing + int(np.flatnonzero(smooth[slowing:] < 1e-3)[0])
+    taken_over = positions[slowing]
+    excursion = np.linalg.norm(positions[slowing : resting + window] - taken_over, axis=-1)
+    ramp = float(excursion.max())
+    back = float(np.linalg.norm(positions[resting + window] - taken_over))
+    ramp_time = (ms[resting + window] - ms[slowing]) / 1000.0
+    per_axis = 1.0 / np.sqrt(3.0)
+    bound_time, bound = ruckig_stop(
+        cruise * per_axis, backend.config.max_acceleration * per_axis,
+        backend.config.max_jerk * per_axis,
+    )  # fmt: skip
+    bound *= np.sqrt(3.0)
+    arm_distance = float(np.linalg.norm(rest - at_request))
+    print(
+        f"stop at {cruise:.3f} m/s (cap {cap}): the generator's commands ran {ramp * 1000:.1f} mm "
+        f"past where the stop motion took over (jerk-limited bound {bound * 1000:.1f} mm in "
+        f"{bound_time:.3f} s) and were back within {back * 1000:.1f} mm of it after "
+        f"{ramp_time:.3f} s; "
+        f"the simulated arm came to rest {arm_distance * 1000:.1f} mm from where it was when "
+        f"stop() was called; commands out {report.send_spread * 1000:.2f} ms, at rest "
+        f"{report.latency:.3f} s after the request (wall clock)"
+    )
+    assert cruise > 0.9 * cap
+    travelled = float(np.linalg.norm(positions[-1] - positions[0]))  # base frame, as commanded
+    assert travelled < 0.9 * length  # stopped, not finished
+    assert ramp <= 1.05 * bound, f"stop ramp {ramp * 1000:.1f} mm > {bound * 1000:.1f} mm"
+    assert ramp > 0.5 * bound  # a ramp, not a preempted (instant) stop
 
 
 # -- realtime ---------------------------------------------------------------------------------

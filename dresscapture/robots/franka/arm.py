@@ -44,7 +44,7 @@ _FRESH_PAUSE = 0.0006
 #: How long a stop (a stop motion or ``robot.stop()``) may take to end the running motion, s
 #: (franky's TorqueStopMotion ends after at most 2 s of robot time; a slow simulated robot runs
 #: slower than the wall clock, and a busy computer delays the control thread's last cycles).
-_STOP_TIMEOUT = 5.0
+STOP_TIMEOUT = 5.0
 
 #: After a grasp, how long the fingers may take to come to rest, s, and the finger speed under
 #: which they count as at rest, m/s (2 % of the default finger speed, ``gripper_speed``).
@@ -310,6 +310,11 @@ class FrankaArm:
         self.torque_motion = isinstance(motion, self._franky.BaseTorqueMotion)
         self.in_motion.set()
 
+    @property
+    def commanded(self) -> bool:
+        """A motion runs on this arm: one started here, or the robot says it is in control."""
+        return self.in_motion.is_set() or (self.robot is not None and self.robot.is_in_control)
+
     def begin_stop_motion(self) -> bool:
         """Start franky's stop motion of the running motion's control type, asynchronously:
         ``TorqueStopMotion`` after a torque motion (guiding) — it blends the torque into joint
@@ -318,7 +323,7 @@ class FrankaArm:
         instead preempts the control loop without ramping down (franky
         ``doc/guide/impedance-control.md``, "Ending a torque motion"). False when none started
         (no motion, or franky refused it); :meth:`finish_stop_motion` waits for it."""
-        if self.robot is None or not (self.in_motion.is_set() or self.robot.is_in_control):
+        if self.robot is None or not self.commanded:
             return False
         franky = self._franky
         motion = franky.TorqueStopMotion() if self.torque_motion else franky.CartesianStopMotion()
@@ -333,10 +338,10 @@ class FrankaArm:
 
     def finish_stop_motion(self) -> bool:
         """Wait for the stop motion :meth:`begin_stop_motion` started; True once it ended the
-        motion, False when it did not within :data:`_STOP_TIMEOUT` (the caller then
+        motion, False when it did not within :data:`STOP_TIMEOUT` (the caller then
         halts the arm with :meth:`stop`)."""
         try:
-            done = bool(self.robot.join_motion(timeout=_STOP_TIMEOUT))
+            done = bool(self.robot.join_motion(timeout=STOP_TIMEOUT))
         except Exception as error:
             if not messages.ended_by_stop(error):
                 raise messages.explain_motion(error, self.name, self.host) from error
@@ -388,8 +393,22 @@ class FrankaArm:
         """A replay motion (see :func:`motions.waypoints`)."""
         return motions.waypoints(self._franky, times_ms, poses, velocities, factor)
 
+    def halt(self) -> None:
+        """End the running motion ramped down to rest with franky's stop motion
+        (:meth:`begin_stop_motion`), and with ``robot.stop()`` (:meth:`stop`) where none could
+        start or it did not end the motion in time: the other arm's stop after a fault. A stop
+        of every arm (the STOP button, closing, a mode change) does the same for all of them,
+        starting every stop motion before it waits for any (:meth:`FrankaBackend._halt_all`)."""
+        self.last_stop_motion = ""
+        if self.begin_stop_motion() and self.finish_stop_motion():
+            return
+        if self.commanded:
+            self.last_stop_motion = ""
+            self.stop()
+
     def stop(self) -> None:
-        """Halt the running motion (franky's ``stop``); the robot then holds its pose."""
+        """Halt the running motion (franky's ``stop``, which preempts the control loop rather
+        than ramping down): the fallback of :meth:`halt`; the robot then holds its pose."""
         self.stop_requested.set()
         robot = self.robot
         if robot is None:
@@ -408,7 +427,7 @@ class FrankaArm:
         """
         finished = False
         try:
-            finished = bool(self.robot.join_motion(timeout=_STOP_TIMEOUT))
+            finished = bool(self.robot.join_motion(timeout=STOP_TIMEOUT))
         except Exception as error:
             finished = True  # the motion ended, with an error
             if not messages.ended_by_stop(error):
@@ -419,7 +438,7 @@ class FrankaArm:
         if not finished:
             raise BackendError(
                 f"arm {self.name!r} at {self.host}: its motion did not end within "
-                f"{_STOP_TIMEOUT:.0f} s of the stop command; press the external activation "
+                f"{STOP_TIMEOUT:.0f} s of the stop command; press the external activation "
                 "device, then run `dresscapture robot recover`"
             )
 

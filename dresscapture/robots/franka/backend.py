@@ -41,11 +41,11 @@ from dresscapture.robots.base import (
     TimedPath,
 )
 from dresscapture.robots.franka import messages, motions
-from dresscapture.robots.franka.arm import FrankaArm
+from dresscapture.robots.franka.arm import STOP_TIMEOUT, FrankaArm
 from dresscapture.robots.franka.config import FrankaConfig
 from dresscapture.robots.franka.pairing import StatePairing
 from dresscapture.robots.franka.scheduling import raise_scheduling
-from dresscapture.robots.franka.stopper import ParallelStop, StopReport
+from dresscapture.robots.franka.stopper import StopReport, StopThread
 
 _log = logging.getLogger(__name__)
 
@@ -84,7 +84,7 @@ class FrankaBackend(Backend):
         self._follow_arms: tuple[int, ...] = ()
         self._follow_end_seq = 0
         self._follow_ends: dict[int, np.ndarray] = {}
-        self._stopper: ParallelStop | None = None
+        self._stopper: StopThread | None = None
         self.last_stop: StopReport | None = None
         self._saved_switch = sys.getswitchinterval()
 
@@ -152,9 +152,8 @@ class FrankaBackend(Backend):
             if self.config.freeze_gc:
                 gc.unfreeze()
             raise
-        self._stopper = ParallelStop(
-            [arm.stop for arm in self._arms],
-            [arm.name for arm in self._arms],
+        self._stopper = StopThread(
+            self._halt_all,
             priority=self.config.reader_priority + 1,
             raise_priority=raise_scheduling,
         )
@@ -165,12 +164,9 @@ class FrankaBackend(Backend):
     def close(self) -> None:
         if not self._connected:
             return
+        for error in self._halt_all()[2]:
+            _log.warning("stopping an arm while closing failed: %s", error)
         for arm in self._arms:
-            if arm.in_motion.is_set():
-                try:
-                    arm.stop()
-                except BackendError as error:
-                    _log.warning("stopping arm %r while closing failed: %s", arm.name, error)
             arm.close()
         if self._stopper is not None:
             self._stopper.close()
@@ -217,11 +213,13 @@ class FrankaBackend(Backend):
         if not first:
             return
         _log.error("%s", error)
-        # Halt every other arm at once; the faulty one has already stopped (or is gone).
+        # Halt every other arm, ramped down; the faulty one has already stopped: a reflex or
+        # a robot error stops it, and a robot whose connection is lost stops itself when its
+        # control loop misses commands (libfranka's communication_constraints_violation).
         for arm in self._arms:
             if arm.index != index and arm.in_motion.is_set():
                 try:
-                    arm.stop()
+                    arm.halt()
                 except BackendError:
                     _log.exception("stopping arm %r after a fault on another arm failed", arm.name)
         self._mode = Mode.IDLE
@@ -288,24 +286,41 @@ class FrankaBackend(Backend):
         if self._fault is not None:
             raise BackendError(f"{self._fault} (the arms refuse new commands until recovered)")
 
-    def _halt_all(self) -> None:
-        """End every arm's motion before a mode change with franky's stop motions, started on
-        all arms before any is waited for; ``robot.stop()`` where one cannot end it."""
+    def _halt_all(self) -> tuple[list[float], list[float], list[BackendError]]:
+        """End every arm's motion ramped down with franky's stop motions, all started before
+        any is waited for; ``robot.stop()`` where one cannot end it (:meth:`FrankaArm.halt`).
+
+        Returns when each arm's stop went out and when each was at rest (monotonic s), and the
+        errors of the arms whose stop failed — every arm is tried whatever another's did."""
+        sent, done, errors = [], [], []
+        started = []
         for arm in self._arms:
             arm.last_stop_motion = ""
-        started = [arm for arm in self._arms if arm.begin_stop_motion()]
+            sent.append(time.monotonic())
+            if arm.begin_stop_motion():
+                started.append(arm)
         for arm in self._arms:
-            if arm in started and arm.finish_stop_motion():
-                continue
-            if arm.in_motion.is_set() or (arm.robot is not None and arm.robot.is_in_control):
-                arm.last_stop_motion = ""
-                arm.stop()
+            try:
+                stopped = arm in started and arm.finish_stop_motion()
+                if not stopped and arm.commanded:
+                    arm.last_stop_motion = ""
+                    arm.stop()
+            except BackendError as error:
+                errors.append(error)
+            done.append(time.monotonic())
+        return sent, done, errors
+
+    def _end_motions(self) -> None:
+        """:meth:`_halt_all` before a new mode or motion starts; raises the first arm's error."""
+        errors = self._halt_all()[2]
+        if errors:
+            raise errors[0]
 
     def set_mode(self, mode: Mode) -> None:
         self._check_usable()
         if mode is Mode.FOLLOW:
             raise BackendError("FOLLOW is entered by follow(path), not by set_mode()")
-        self._halt_all()
+        self._end_motions()
         collision = self.config.collision
         for arm in self._arms:
             # Set while the arm is idle, before the mode's motion starts.
@@ -335,7 +350,7 @@ class FrankaBackend(Backend):
         factor = float(np.clip(peak * 1.05 / axis_limit, 1e-3, 1.0))
         limit = 0.98 * factor * axis_limit  # waypoint velocities: within every axis' limit
         if self._mode is not Mode.HOLD:  # a hold is a Cartesian motion: follow takes over from it
-            self._halt_all()
+            self._end_motions()
         ready = []
         for row, index in enumerate(path.arms):
             arm = self._arms[index]
@@ -397,7 +412,8 @@ class FrankaBackend(Backend):
         """Halt both arms now: every arm's stop command goes out from its own waiting thread."""
         if not self._connected or self._stopper is None:
             return
-        report, errors = self._stopper.stop_all()
+        # A halt waits for its stop motion, then for robot.stop()'s, each up to STOP_TIMEOUT.
+        report, errors = self._stopper.stop_all(timeout=2 * STOP_TIMEOUT + 1.0)
         self.last_stop = report
         self._mode = Mode.HOLD if not errors and self._fault is None else Mode.IDLE
         if errors:

@@ -1,10 +1,11 @@
-"""Stop every arm at once: one waiting thread per arm, all released by one call.
+"""Stop every arm at once, from one realtime thread released by one call.
 
-Each arm's stop command is a TCP round trip to its control box; sent one after the other the
-second arm would wait for the first. :class:`ParallelStop` keeps a thread per arm blocked on an
-event (at realtime priority where the system permits, so a busy machine does not delay its
-wake-up); :meth:`ParallelStop.stop_all` releases them together and waits for every arm to
-acknowledge. :class:`StopReport` records when each command went out and came back.
+Each arm ends its motion with franky's stop motion (:meth:`FrankaArm.halt`): starting one is an
+asynchronous hand-over to the arm's control thread (a tenth of a millisecond), so one thread
+starts them all, one after the other, and then waits until every arm is at rest. The thread
+waits blocked on an event at realtime priority where the system permits it, so a busy machine
+does not delay its wake-up. :class:`StopReport` records when each arm's stop went out and when
+it was at rest.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from dresscapture.errors import BackendError
@@ -26,36 +27,43 @@ class StopReport:
 
     requested: float
     sent: tuple[float, ...]
-    """When each arm's stop command was handed to franky."""
+    """When each arm's stop went out (its stop motion handed to franky)."""
     acknowledged: tuple[float, ...]
-    """When each arm's stop command returned."""
+    """When each arm's stop returned: its stop motion brought it to rest (or ``robot.stop()``
+    ended the motion)."""
 
     @property
     def send_spread(self) -> float:
-        """Time from the request until the *last* arm's command was sent, s."""
+        """Time from the request until the *last* arm's stop went out, s."""
         return max(self.sent) - self.requested
 
     @property
     def latency(self) -> float:
-        """Time from the request until every arm acknowledged, s."""
+        """Time from the request until every arm was at rest, s."""
         return max(self.acknowledged) - self.requested
 
 
-class _Worker:
+#: What the stop thread runs: every arm's stop; returns when each went out, when each was at
+#: rest (monotonic s) and the errors of the arms whose stop failed.
+HaltAll = Callable[[], tuple[list[float], list[float], list[BackendError]]]
+
+
+class StopThread:
+    """A realtime thread that runs ``halt_all`` when :meth:`stop_all` releases it."""
+
     def __init__(
         self,
-        stop: Callable[[], None],
-        name: str,
+        halt_all: HaltAll,
+        *,
         priority: int,
         raise_priority: Callable[[int], object],
+        name: str = "franka-stop",
     ) -> None:
-        self._stop = stop
+        self._halt_all = halt_all
         self._go = threading.Event()
-        self.done = threading.Event()
-        self.sent = 0.0
-        self.acknowledged = 0.0
-        self.error: BackendError | None = None
+        self._done = threading.Event()
         self._alive = True
+        self._result: tuple[list[float], list[float], list[BackendError]] = ([], [], [])
         self._priority = priority
         self._raise = raise_priority
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
@@ -68,60 +76,31 @@ class _Worker:
             self._go.clear()
             if not self._alive:
                 return
-            self.sent = time.monotonic()
             try:
-                self._stop()
-            except BackendError as error:
-                self.error = error
-            self.acknowledged = time.monotonic()
-            self.done.set()
+                self._result = self._halt_all()
+            except BackendError as error:  # pragma: no cover - halt_all collects its errors
+                self._result = ([], [], [error])
+            self._done.set()
 
-    def trigger(self) -> None:
-        self.error = None
-        self.done.clear()
+    def stop_all(self, timeout: float) -> tuple[StopReport, list[BackendError]]:
+        """Stop every arm now; wait up to ``timeout`` s until all are at rest."""
+        requested = time.monotonic()
+        self._done.clear()
         self._go.set()
+        if not self._done.wait(timeout):
+            raise BackendError(
+                f"the arms did not come to rest within {timeout:.0f} s of the stop; press the "
+                "emergency stop"
+            )
+        sent, acknowledged, errors = self._result
+        report = StopReport(
+            requested=requested,
+            sent=tuple(sent) or (requested,),
+            acknowledged=tuple(acknowledged) or (requested,),
+        )
+        return report, errors
 
     def close(self) -> None:
         self._alive = False
         self._go.set()
         self._thread.join(timeout=2.0)
-
-
-class ParallelStop:
-    """One stopper thread per arm; :meth:`stop_all` halts them all at once."""
-
-    def __init__(
-        self,
-        stops: Sequence[Callable[[], None]],
-        names: Sequence[str],
-        *,
-        priority: int,
-        raise_priority: Callable[[int], object],
-    ) -> None:
-        self._workers = [
-            _Worker(stop, f"franka-stop-{name}", priority, raise_priority)
-            for stop, name in zip(stops, names, strict=True)
-        ]
-
-    def stop_all(self, timeout: float = 3.0) -> tuple[StopReport, list[BackendError]]:
-        """Send every stop command now; wait up to ``timeout`` s for all acknowledgements."""
-        requested = time.monotonic()
-        for worker in self._workers:
-            worker.trigger()
-        deadline = requested + timeout
-        for worker in self._workers:
-            if not worker.done.wait(max(0.0, deadline - time.monotonic())):
-                raise BackendError(
-                    f"an arm did not acknowledge the stop within {timeout:.0f} s; press the "
-                    "emergency stop"
-                )
-        report = StopReport(
-            requested=requested,
-            sent=tuple(w.sent for w in self._workers),
-            acknowledged=tuple(w.acknowledged for w in self._workers),
-        )
-        return report, [w.error for w in self._workers if w.error is not None]
-
-    def close(self) -> None:
-        for worker in self._workers:
-            worker.close()
