@@ -89,7 +89,9 @@ def describe(result: ReplayResult) -> list[str]:
             f"{deviation * 100:.1f} cm"
         )
     if result.stop_latency is not None:
-        lines.append(f"stop reached both arms' controllers in {result.stop_latency * 1e3:.1f} ms")
+        lines.append(  # backend.stop() returns once every arm's stop motion brought it to rest
+            f"both arms at rest {result.stop_latency * 1e3:.0f} ms after the stop was requested"
+        )
     return lines
 
 

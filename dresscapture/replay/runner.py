@@ -56,7 +56,8 @@ class ReplayResult:
     max_deviation : ndarray, shape (A,)
         Largest distance from the planned path (its part scheduled around that time), m.
     stop_latency : float or None
-        Wall time from the stop request until ``backend.stop()`` returned, s.
+        Wall time from the stop request until ``backend.stop()`` returned — on the real pair,
+        until every arm's stop motion brought it to rest —, s.
     """
 
     reason: EndReason
