@@ -409,7 +409,8 @@ class FrankaBackend(Backend):
         return True
 
     def stop(self) -> None:
-        """Halt both arms now: every arm's stop command goes out from its own waiting thread."""
+        """Halt both arms now: the stop thread starts every arm's stop motion, then waits until
+        all are at rest (:meth:`_halt_all`)."""
         if not self._connected or self._stopper is None:
             return
         # A halt waits for its stop motion, then for robot.stop()'s, each up to STOP_TIMEOUT.
