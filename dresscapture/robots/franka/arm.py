@@ -400,7 +400,13 @@ class FrankaArm:
         of every arm (the STOP button, closing, a mode change) does the same for all of them,
         starting every stop motion before it waits for any (:meth:`FrankaBackend._halt_all`)."""
         self.last_stop_motion = ""
-        if self.begin_stop_motion() and self.finish_stop_motion():
+        self.finish_halt(self.begin_stop_motion())
+
+    def finish_halt(self, started: bool) -> None:
+        """The second half of :meth:`halt`, once ``started`` tells whether
+        :meth:`begin_stop_motion` started a stop motion: wait for it, and fall back to
+        :meth:`stop` while a motion still runs."""
+        if started and self.finish_stop_motion():
             return
         if self.commanded:
             self.last_stop_motion = ""

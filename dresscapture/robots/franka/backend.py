@@ -301,10 +301,7 @@ class FrankaBackend(Backend):
                 started.append(arm)
         for arm in self._arms:
             try:
-                stopped = arm in started and arm.finish_stop_motion()
-                if not stopped and arm.commanded:
-                    arm.last_stop_motion = ""
-                    arm.stop()
+                arm.finish_halt(arm in started)
             except BackendError as error:
                 errors.append(error)
             done.append(time.monotonic())
