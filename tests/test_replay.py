@@ -253,6 +253,90 @@ def test_guard_tolerates_lagging_behind_the_schedule_on_the_path():
     assert watch.max_deviation.max() < 0.002
 
 
+def _generated_states(plan, lost, *, tracking=0.02, frozen_from=None):
+    """States of arms driven by a trajectory generator that loses time as franky's does after
+    cycles a busy computer missed, and never makes it up: after each whole second of the robot
+    clock it slows to a crawl for a quarter of a second and falls ``lost`` s further behind the
+    schedule. Each state carries the commanded
+    position (on the path, where the generator is); the measured one trails it by ``tracking``
+    s of path time. From ``frozen_from`` s on, arm 0's measured position stays where it is (the
+    arm is blocked) while its generator carries on."""
+    times, positions = plan.path.times, plan.path.positions
+
+    def at(arm, when):
+        return np.array([np.interp(when, times, positions[arm, :, d]) for d in range(3)])
+
+    out, held = [], None
+    for i, t in enumerate(np.arange(0.0, times[-1] + 3.0, 0.001)):
+        crawl = min(t - np.floor(t), 0.25) / 0.25
+        generator = t - lost * (np.floor(t) + crawl)
+        arms = []
+        for arm in (0, 1):
+            pose = np.eye(4)
+            pose[:3, 3] = at(arm, max(generator - tracking, 0.0))
+            if arm == 0 and frozen_from is not None and t >= frozen_from:
+                held = pose[:3, 3].copy() if held is None else held
+                pose[:3, 3] = held
+            commanded = at(arm, generator)
+            arms.append(
+                ArmState(np.zeros(7), np.zeros(7), np.zeros(7), pose, 0.04, None, commanded)
+            )
+        out.append(RobotState(seq=i, time=t, arms=tuple(arms)))
+    return out
+
+
+def _without_commanded(states):
+    return [
+        RobotState(
+            seq=s.seq,
+            time=s.time,
+            arms=tuple(ArmState(a.q, a.dq, a.tau, a.ee_pose, a.gripper_width) for a in s.arms),
+        )
+        for s in states
+    ]
+
+
+def _judge_in_batches(watch, states, size=37):
+    for k in range(0, len(states), size):
+        verdict = watch.check_many(states[k : k + size])
+        if verdict is not None:
+            return verdict, states[k].time
+    return None, None
+
+
+def test_guard_judges_an_arm_where_its_generator_is_however_far_it_trails_the_schedule():
+    """The real arms: franky's generator loses time it never makes up (here 0.2 s a second),
+    so the arms trail their schedule by more than the lag window while on their path. Judged
+    where the commanded position is, that is no guard stop, and the lag is reported; judged on
+    the schedule (no commanded position), the same states would be."""
+    state = robot_state()
+    plan = plan_replay(arc_path(state, n=60), state, INFOS, SafetyLimits(), kinematics=KIN)
+    assert plan.path.duration > 4.0
+    states = _generated_states(plan, lost=0.2)
+    watch = Watch(plan)
+    assert _judge_in_batches(watch, states) == (None, None)
+    assert watch.max_deviation.max() < 0.004
+    end = plan.path.duration  # the lag is largest when the schedule ends
+    expected = 0.2 * (np.floor(end) + min(end - np.floor(end), 0.25) / 0.25)
+    np.testing.assert_allclose(watch.max_lag, expected, atol=0.01)
+    assert watch.max_lag.min() > 0.5  # beyond the lag window
+    verdict, _ = _judge_in_batches(Watch(plan), _without_commanded(states))
+    assert verdict is not None and verdict[0] is EndReason.GUARD
+
+
+def test_guard_stops_a_blocked_arm_whose_generator_carries_on():
+    """An arm held still (something blocks it) while its generator moves on leaves the path
+    near its commanded position: a guard stop within the lag window and the margin's travel."""
+    state = robot_state()
+    limits = SafetyLimits()
+    plan = plan_replay(arc_path(state, n=60), state, INFOS, limits, kinematics=KIN)
+    states = _generated_states(plan, lost=0.2, frozen_from=2.0)
+    verdict, when = _judge_in_batches(Watch(plan), states)
+    assert verdict is not None and verdict[0] is EndReason.GUARD and "arm 1" in verdict[1]
+    travel = (0.5 + limits.guard_margin / limits.planning_speed) * 1.5  # lag window + margin
+    assert 2.0 < when < 2.0 + travel
+
+
 def test_a_batch_is_judged_as_its_states_one_by_one():
     """check_many (the replay loop's batches) equals check on each state: verdict, peak speed,
     deviation and what was taken as executed, including a gap of repeated states."""

@@ -80,14 +80,17 @@ def describe(result: ReplayResult) -> list[str]:
     lines = [f"replay {result.reason.value}: {result.message}"]
     if result.times.size:
         lines.append(f"executed {result.times[-1]:.2f} s, {result.times.size} control cycles")
-    for arm, speed, deviation in zip(
-        result.arms, result.peak_speed, result.max_deviation, strict=True
+    lags = result.max_lag if result.max_lag is not None else np.zeros(len(result.arms))
+    for arm, speed, deviation, lag in zip(
+        result.arms, result.peak_speed, result.max_deviation, lags, strict=True
     ):
-        lines.append(
+        line = (
             f"{arm_label(arm)}: peak measured speed {speed:.3f} m/s, largest deviation from the "
-            "plan "
-            f"{deviation * 100:.1f} cm"
+            f"path {deviation * 100:.1f} cm"
         )
+        if lag > 0.0:  # the real arms: how far the trajectory generator trailed the schedule
+            line += f", at most {lag:.2f} s behind the schedule"
+        lines.append(line)
     if result.stop_latency is not None:
         lines.append(  # backend.stop() returns once every arm's stop motion brought it to rest
             f"both arms at rest {result.stop_latency * 1e3:.0f} ms after the stop was requested"

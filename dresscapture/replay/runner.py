@@ -58,6 +58,9 @@ class ReplayResult:
     stop_latency : float or None
         Wall time from the stop request until ``backend.stop()`` returned — on the real pair,
         until every arm's stop motion brought it to rest —, s.
+    max_lag : ndarray, shape (A,)
+        How far each arm's trajectory generator fell behind the schedule, s of plan time (zeros
+        where the backend reports no commanded position: the twin keeps the schedule).
     """
 
     reason: EndReason
@@ -69,6 +72,7 @@ class ReplayResult:
     peak_speed: FloatArray
     max_deviation: FloatArray
     stop_latency: float | None
+    max_lag: FloatArray | None = None
 
     @property
     def ok(self) -> bool:
@@ -204,6 +208,7 @@ class Replay:
             peak_speed=watch.peak_speed,
             max_deviation=watch.max_deviation,
             stop_latency=stop_latency,
+            max_lag=watch.max_lag,
         )
 
 

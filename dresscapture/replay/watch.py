@@ -62,6 +62,13 @@ class Watch:
         n = len(self.arms)
         self.peak_speed = np.zeros(n)
         self.max_deviation = np.zeros(n)
+        self.max_lag = np.zeros(n)
+        """Per arm, how far its trajectory generator fell behind the schedule, s of plan time
+        (0 where the backend reports no commanded position)."""
+        # Per arm, the plan time the generator's commanded position had reached, and the
+        # schedule time it was found at (see :meth:`_generator_times`).
+        self._progress = np.zeros(n)
+        self._progress_at = np.zeros(n)
         # Per arm, the recent samples that carry a new measurement: times (S,), positions (S, 3).
         self._track_t: list[FloatArray] = [np.zeros(0) for _ in range(n)]
         self._track_p: list[FloatArray] = [np.zeros((0, 3)) for _ in range(n)]
@@ -114,6 +121,49 @@ class Watch:
             return t
         return np.array([s.arms[arm].clock for s in states], dtype=np.float64)
 
+    def _generator_times(self, states: Sequence[RobotState], t: FloatArray) -> FloatArray:
+        """Plan time (A, K) around which each arm is judged at each state.
+
+        Where the backend reports the commanded position (the real arms' ``O_T_EE_c``), the
+        plan time of the path point closest to it: how far along the path the arm's trajectory
+        generator has got. franky's generator takes at least each waypoint's planned interval
+        and never makes up time it lost (cycles this computer missed, a slow robot side), so an
+        arm can trail its schedule more and more while staying on its path, and it must be
+        judged where its generator is. Found in order: never before the previous batch's, never
+        further ahead than the schedule advanced since (nor past it by more than
+        :data:`LEAD_WINDOW`), so a path that comes back near itself is not skipped along.
+        Elsewhere (the twin moves the arm on the schedule) the schedule time ``t``.
+        """
+        out = np.repeat(t[None], len(self.arms), axis=0)
+        path = self.plan.path
+        times = path.times
+        for row, arm in enumerate(self.arms):
+            if states[0].arms[arm].commanded is None:
+                continue
+            commanded = np.array([s.arms[arm].commanded for s in states])  # (K, 3)
+            before, at = self._progress[row], self._progress_at[row]
+            # The latest plan time each state's generator can have reached.
+            reach = np.minimum(t, before + np.maximum(t - at, 0.0)) + LEAD_WINDOW  # (K,)
+            first = max(int(np.searchsorted(times, before - LEAD_WINDOW)) - 1, 0)
+            last = min(int(np.searchsorted(times, reach.max(), side="right")) + 1, times.size)
+            last = max(last, first + 2)
+            start = path.positions[row, first : last - 1]  # (S, 3)
+            step = path.positions[row, first + 1 : last] - start
+            length2 = np.maximum(np.einsum("si,si->s", step, step), 1e-18)
+            rel = commanded[:, None] - start[None]  # (K, S, 3)
+            u = np.clip(np.einsum("ksi,si->ks", rel, step) / length2, 0.0, 1.0)
+            distance = np.linalg.norm(rel - u[..., None] * step[None], axis=-1)  # (K, S)
+            begins = times[first : last - 1]
+            distance = np.where(begins[None] <= reach[:, None], distance, np.inf)
+            best = np.argmin(distance, axis=-1)
+            k = np.arange(t.size)
+            found = begins[best] + u[k, best] * (times[first + best + 1] - begins[best])
+            found = np.maximum.accumulate(np.maximum(found, before))
+            found = np.minimum(found, t + LEAD_WINDOW)
+            out[row] = found
+            self._progress[row], self._progress_at[row] = found[-1], t[-1]
+        return out
+
     def nominal(self, t: float, measured: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Closest planned positions (A, 3) and their band covariances (A, 3, 3) at time ``t``.
 
@@ -129,13 +179,15 @@ class Watch:
         planned for ``[t - LAG_WINDOW, t + LEAD_WINDOW]``: the guard asks whether the arm left
         the band around the path, not how far it trails the schedule (a slow controller lags
         without leaving the path; the timeout catches an arm that does not get there at all).
-        ``measured`` is (A, K, 3).
+        ``t`` is (K,), the same for every arm, or (A, K), each arm's own (its generator's, see
+        :meth:`_generator_times`); ``measured`` is (A, K, 3).
         """
         path = self.plan.path
         times = path.times
-        lo = np.clip(np.searchsorted(times, t - LAG_WINDOW) - 1, 0, times.size - 2)  # (K,)
+        t = np.broadcast_to(np.asarray(t, dtype=np.float64), measured.shape[:2])  # (A, K)
+        lo = np.clip(np.searchsorted(times, t - LAG_WINDOW) - 1, 0, times.size - 2)  # (A, K)
         hi = np.searchsorted(times, t + LEAD_WINDOW, side="right") + 1
-        hi = np.minimum(np.maximum(hi, lo + 2), times.size)  # (K,) exclusive sample bound
+        hi = np.minimum(np.maximum(hi, lo + 2), times.size)  # (A, K) exclusive sample bound
         first, last = int(lo.min()), int(hi.max())
         start = path.positions[:, first : last - 1]  # (A, S, 3) segment starts
         step = path.positions[:, first + 1 : last] - start
@@ -145,10 +197,10 @@ class Watch:
         closest = start[:, None] + u[..., None] * step[:, None]  # (A, K, S, 3)
         distance = np.linalg.norm(measured[:, :, None] - closest, axis=-1)  # (A, K, S)
         segment = first + np.arange(start.shape[1])  # (S,)
-        inside = (segment[None] >= lo[:, None]) & (segment[None] < hi[:, None] - 1)  # (K, S)
-        distance = np.where(inside[None], distance, np.inf)
+        inside = (segment >= lo[..., None]) & (segment < hi[..., None] - 1)  # (A, K, S)
+        distance = np.where(inside, distance, np.inf)
         best = np.argmin(distance, axis=-1)  # (A, K)
-        a, k = np.meshgrid(np.arange(len(self.arms)), np.arange(t.size), indexing="ij")
+        a, k = np.meshgrid(np.arange(len(self.arms)), np.arange(t.shape[1]), indexing="ij")
         pos = closest[a, k, best]
         cov = self.plan.band[a, first + best + (u[a, k, best] >= 0.5)]
         return pos, cov
@@ -181,7 +233,8 @@ class Watch:
         )  # (A, K)
         over = np.nan_to_num(speeds, nan=0.0) > limits.speed_cap
         speed_at = _first(over.any(axis=0))
-        nominal, cov = self.nominal_many(t, measured)
+        judged = self._generator_times(states, t)  # (A, K)
+        nominal, cov = self.nominal_many(judged, measured)
         deviation = measured - nominal  # (A, K, 3)
         distance = np.linalg.norm(deviation, axis=-1)  # (A, K)
         direction = deviation / np.maximum(distance, 1e-12)[..., None]
@@ -202,6 +255,8 @@ class Watch:
             self.peak_speed, np.nan_to_num(speeds[:, taken], nan=0.0).max(axis=1)
         )
         self.max_deviation = np.maximum(self.max_deviation, distance[:, taken].max(axis=1))
+        due = np.minimum(t[taken], self.plan.path.times[-1])  # the schedule ends with the path
+        self.max_lag = np.maximum(self.max_lag, (due - judged[:, taken]).max(axis=1))
         if end == size:
             return None
         if end == speed_at:

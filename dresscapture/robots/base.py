@@ -89,6 +89,12 @@ class ArmState:
         real pair: each FR3 stamps its states). The :class:`RobotState` time is arm 0's clock;
         another arm's state is paired to it by an estimated offset, so speeds of that arm are
         taken on its own clock. ``None`` where all arms share the state's time.
+    commanded : ndarray, shape (3,), optional
+        Where the arm's controller is told to be at this state, world frame, m: the real FR3's
+        last commanded end-effector position (``O_T_EE_c``), which franky's trajectory
+        generator sets every cycle of a motion. A replay's guard judges the measured position
+        against the path near the commanded one (:class:`dresscapture.replay.watch.Watch`).
+        ``None`` where the backend moves the arm along the schedule itself (the twin).
     """
 
     q: FloatArray
@@ -97,6 +103,7 @@ class ArmState:
     ee_pose: FloatArray
     gripper_width: float
     clock: float | None = None
+    commanded: FloatArray | None = None
 
     @property
     def ee_position(self) -> FloatArray:

@@ -212,13 +212,16 @@ class FrankaArm:
     # -- state --------------------------------------------------------------------------------
 
     def _convert(self, state: Any) -> ArmState:
+        base = self.config.base_pose
         return ArmState(
             q=np.array(state.q, dtype=np.float64),
             dq=np.array(state.dq, dtype=np.float64),
             tau=np.array(state.tau_J, dtype=np.float64),
-            ee_pose=self.config.base_pose @ state.O_T_EE.matrix,
+            ee_pose=base @ state.O_T_EE.matrix,
             gripper_width=self.width,
             clock=int(state.time.to_msec()) / 1000.0,
+            commanded=base[:3, :3] @ np.asarray(state.O_T_EE_c.translation).reshape(3)
+            + base[:3, 3],
         )
 
     def _read_states(self) -> None:
