@@ -396,16 +396,31 @@ def test_true_speed_stays_under_the_cap_on_a_diagonal_the_generator_times(record
     assert peak > 0.9 * cap
 
 
-def ruckig_stop(speed: float, acceleration: float, jerk: float) -> tuple[float, float]:
-    """Duration (s) and distance (m) of a jerk-limited stop from ``speed`` along one axis, the
-    time-optimal profile under ``acceleration`` and ``jerk`` (Ruckig's, which franky's stop
-    motions run): the acceleration ramps to its limit (or as far as the speed allows), holds,
-    ramps back; the profile is symmetric, so the distance is ``speed * duration / 2``."""
-    if speed >= acceleration**2 / jerk:
-        duration = speed / acceleration + acceleration / jerk
-    else:
-        duration = 2.0 * np.sqrt(speed / jerk)
-    return duration, speed * duration / 2.0
+def ruckig_stop(
+    speed: float, acceleration: float, jerk: float, start_acceleration: float = 0.0
+) -> tuple[float, float]:
+    """Duration (s) and distance (m) of a jerk-limited stop from ``speed`` and
+    ``start_acceleration`` along one axis: the time-optimal profile under ``acceleration`` and
+    ``jerk`` (Ruckig's, which franky's stop motions run). The acceleration ramps down to its
+    limit (or as far as the speed allows), holds, and ramps back to zero as the speed reaches
+    zero; integrated in 10 us steps (from rest acceleration it is the closed form's
+    ``speed / acceleration + acceleration / jerk`` to within a step)."""
+    step = 1e-5
+    v, a, x, t = speed, start_acceleration, 0.0, 0.0
+    while v > 0.0 or a > 0.0:
+        if a < 0.0 and v - a * a / (2.0 * jerk) <= 0.0:
+            j = jerk  # ramping the braking back out stops exactly at zero speed
+        elif a <= -acceleration:
+            j, a = 0.0, -acceleration
+        else:
+            j = -jerk
+        x += v * step + a * step**2 / 2.0 + j * step**3 / 6.0
+        v += a * step + j * step**2 / 2.0
+        a += j * step
+        t += step
+        if j > 0.0 and a >= 0.0:
+            break
+    return t, x
 
 
 @pytest.mark.franky_sim
@@ -425,7 +440,8 @@ def test_the_stop_button_at_the_speed_cap_ramps_down_with_a_stop_motion(recordin
         before = len(recording_pair.commands(host))
         backend.follow(path)
         wait_robot_time(backend, 0.6 * duration)  # at the cap, well before the end
-        at_request = backend.read_state().arms[0].ee_position
+        requested = backend.read_state().arms[0]
+        at_request = requested.ee_position
         backend.stop()
         report = backend.last_stop
         assert backend._arms[0].last_stop_motion == "CartesianStopMotion"
@@ -436,13 +452,22 @@ def test_the_stop_button_at_the_speed_cap_ramps_down_with_a_stop_motion(recordin
     speeds = np.linalg.norm(np.diff(positions, axis=0), axis=-1) / (np.diff(ms) / 1000.0)
     window = 10  # commands: speeds over 10 ms, as the cap is judged
     smooth = np.convolve(speeds, np.ones(window) / window, mode="valid")
-    cruise = float(smooth.max())
-    peak_at = int(np.argmax(smooth))
+    # The commands answering states up to the stop request: the move at cruise speed. On a
+    # busy machine franky's generator slows down for a while after cycles this computer missed
+    # (see Watch._generator_times), so the stop is looked for after the request only.
+    before_stop = int(np.searchsorted(ms[: smooth.size], requested.clock * 1000.0))
+    cruise = float(smooth[:before_stop].max())
     # The stop motion: from the last command at cruise speed to the first at rest. franky's
     # CartesianStopMotion is a waypoint motion to the pose it started at (a relative target of
     # zero, include/franky/motion/stop_motion.hpp): it brakes under the limits, overshooting
     # that pose, and comes back to it. How far it runs past it is the stop distance.
-    slowing = peak_at + int(np.flatnonzero(smooth[peak_at:] < 0.98 * cruise)[0])
+    tail = smooth[before_stop:] < 0.98 * smooth[before_stop - 1]
+    slowing = before_stop + int(np.flatnonzero(tail)[0])
+    # The generator's speed and acceleration as the stop motion took over: over the 10 ms
+    # window that ends where the slowing one starts, and the 10 ms before it.
+    last = max(slowing - window, window)
+    taking = float(smooth[last])
+    accelerating = float(smooth[last] - smooth[last - window]) / (window * 1e-3)
     resting = slowing + int(np.flatnonzero(smooth[slowing:] < 1e-3)[0])
     taken_over = positions[slowing]
     excursion = np.linalg.norm(positions[slowing : resting + window] - taken_over, axis=-1)
@@ -451,13 +476,14 @@ def test_the_stop_button_at_the_speed_cap_ramps_down_with_a_stop_motion(recordin
     ramp_time = (ms[resting + window] - ms[slowing]) / 1000.0
     per_axis = 1.0 / np.sqrt(3.0)
     bound_time, bound = ruckig_stop(
-        cruise * per_axis, backend.config.max_acceleration * per_axis,
-        backend.config.max_jerk * per_axis,
+        taking * per_axis, backend.config.max_acceleration * per_axis,
+        backend.config.max_jerk * per_axis, accelerating * per_axis,
     )  # fmt: skip
     bound *= np.sqrt(3.0)
     arm_distance = float(np.linalg.norm(rest - at_request))
     print(
-        f"stop at {cruise:.3f} m/s (cap {cap}): the generator's commands ran {ramp * 1000:.1f} mm "
+        f"stop at {taking:.3f} m/s, {accelerating:+.2f} m/s^2 (cruise {cruise:.3f}, cap {cap}): "
+        f"the generator's commands ran {ramp * 1000:.1f} mm "
         f"past where the stop motion took over (jerk-limited bound {bound * 1000:.1f} mm in "
         f"{bound_time:.3f} s) and were back within {back * 1000:.1f} mm of it after "
         f"{ramp_time:.3f} s; "
