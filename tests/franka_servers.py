@@ -223,6 +223,34 @@ HANG_GUARD = 600.0
 NO_PROGRESS = 5.0
 
 
+#: What a state stream delivers where the state readers could not get realtime priority (no
+#: CAP_SYS_NICE or rtprio limit, as in some containers and CI machines): the share of control
+#: cycles handed on, and the largest gap in cycles. Realtime readers keep each test's own, much
+#: tighter bound (99.9-100 % of cycles measured here beside busy processes). Without realtime
+#: priority franky's C++ control loop still answered 99.3-100 % of the states, but the Python
+#: readers, scheduled like every other thread, handed on 95-97 % with two busy processes on
+#: this 2-core machine and 92-93 % with three (largest gap 7-9 cycles); a CI machine gave
+#: 92.9 %. The product says so: ``robot check`` warns, and every session records
+#: ``extra_arm<i>.reader_realtime``. These floors catch a reader that stalls or drops states
+#: wholesale, not a busy scheduler.
+UNPRIVILEGED_COVERAGE = 0.85
+UNPRIVILEGED_GAP = 25
+
+
+def realtime_readers(backend) -> bool:
+    """Whether every arm's state reader runs at realtime priority (``BackendInfo.extra``)."""
+    flags = [v for k, v in backend.info.extra.items() if k.endswith("reader_realtime")]
+    return bool(flags) and all(v == "yes" for v in flags)
+
+
+def stream_bounds(backend, coverage: float, gap: int) -> tuple[float, int]:
+    """The share of control cycles and largest gap a test may demand of ``backend``'s state
+    stream: its own ``coverage`` and ``gap`` with realtime readers, else the floors above."""
+    if realtime_readers(backend):
+        return coverage, gap
+    return min(coverage, UNPRIVILEGED_COVERAGE), max(gap, UNPRIVILEGED_GAP)
+
+
 def robot_rate(backend, seconds: float = 0.5) -> float:
     """How fast the robot clock runs against the wall clock (1.0 = real time), measured now.
 

@@ -29,6 +29,8 @@ from tests.franka_servers import (
     SimProcess,
     base_pose,
     move_arm,
+    realtime_readers,
+    stream_bounds,
     wait_robot_time,
     wall_timeout,
 )
@@ -90,6 +92,8 @@ def test_ten_seconds_of_guiding_and_touched_keypoints_recorded_into_a_session(si
         backend.set_mode(Mode.GUIDING)
         wait_robot_time(backend, 0.5)
         result = recorder.stop()
+        coverage, largest = stream_bounds(backend, 0.97, 10)
+        realtime = realtime_readers(backend)
     stats = result.stats
     assert stats.ended is SessionEnd.STOPPED
     assert stats.duration > 12.0
@@ -103,8 +107,14 @@ def test_ten_seconds_of_guiding_and_touched_keypoints_recorded_into_a_session(si
     seq, t = session.arms[0].seq, session.arms[0].time
     guided = (t >= t[0] + 0.5) & (t < t[0] + 10.5)
     gaps = np.diff(seq[guided])
-    assert gaps.max() <= 10, f"largest gap {gaps.max()} cycles"
-    assert guided.sum() >= 0.97 * (seq[guided][-1] - seq[guided][0] + 1)
+    where = "realtime" if realtime else "no realtime priority"
+    assert gaps.max() <= largest, f"largest gap {gaps.max()} cycles ({where})"
+    share = guided.sum() / (seq[guided][-1] - seq[guided][0] + 1)
+    assert share >= coverage, f"{share:.1%} of the control cycles ({where})"
+    # The session says whether its readers had realtime priority: why cycles may be missing.
+    recorded = session.summary.backend
+    assert recorded["extra_arm0.reader_realtime"] == recorded["extra_arm1.reader_realtime"]
+    assert recorded["extra_arm0.reader_realtime"] == ("yes" if realtime else "no")
     assert np.ptp(session.arms[1].ee_position[guided], axis=0).max() < 0.01
     # Switching modes to bring the tool to each keypoint pauses the stream only briefly.
     assert stats.max_gap < 0.5
