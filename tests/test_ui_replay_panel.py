@@ -29,7 +29,9 @@ def policy():
 @pytest.fixture
 def panel(qtbot, tmp_path, policy):
     style.configure_pyqtgraph()
-    robot = SimBackend(SimConfig.posture(135.0, realtime=False, seed=0))
+    # Paced at real time, as the app runs the twin: the replay takes its planned seconds, so a
+    # stop 0.3 s into it lands while it runs however fast or busy the machine is.
+    robot = SimBackend(SimConfig.posture(135.0, realtime=True, seed=0))
     robot.connect()
     store = SessionStore(tmp_path)
     trial = TrialInfo(garment=Garment(kind="tight", armscye_circumference=0.45), kind="replay")
