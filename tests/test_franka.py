@@ -74,6 +74,25 @@ def test_robot_file_with_and_without_its_calibration(tmp_path):
         load_robot_file(path)
 
 
+def test_robot_file_tool_offset_is_the_configs_and_checked_once(tmp_path):
+    path = write_template(tmp_path / "robots.json", ("10.0.0.2", "10.0.1.2"))
+    doc = json.loads(path.read_text())
+    doc["tool_offset"] = [0.0, 0.0, 0.12]
+    path.write_text(json.dumps(doc))
+    loaded = load_robot_file(path, require_calibration=False)
+    assert loaded.config.tool_offset == (0.0, 0.0, 0.12)
+    np.testing.assert_array_equal(loaded.tool_offset, [0.0, 0.0, 0.12])
+    for bad in ([0.0, 0.12], [0.0, 0.0, float("inf")]):
+        doc["tool_offset"] = bad
+        path.write_text(json.dumps(doc))
+        with pytest.raises(BackendError, match=r"robots\.json: tool_offset must be three"):
+            load_robot_file(path, require_calibration=False)
+    doc["tool_offset"] = "12 cm"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(BackendError, match="malformed"):
+        load_robot_file(path, require_calibration=False)
+
+
 def arm_state(x: float) -> ArmState:
     pose = np.eye(4)
     pose[0, 3] = x

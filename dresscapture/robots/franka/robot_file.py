@@ -65,7 +65,6 @@ _SHARED = {f.name for f in fields(FrankaConfig)} - {
     "arms",
     "collision",
     "end_effector",
-    "tool_offset",
 }
 _Section = TypeVar("_Section")
 _NUMBER_LIST = re.compile(r"\[\s*([-0-9.,\s]+?)\s*\]")
@@ -85,9 +84,14 @@ class RobotFile:
     calibration_path: Path
     calibrated: bool
     """False when the calibration file is missing (identity base poses were used)."""
-    tool_offset: NDArray[np.float64]
     notes: tuple[str, ...] = ()
     """What the operator should know about the file as loaded (e.g. defaults filled in)."""
+
+    @property
+    def tool_offset(self) -> NDArray[np.float64]:
+        """The touching point of the tool in the flange frame, m (the config's, validated
+        there)."""
+        return np.array(self.config.tool_offset)
 
 
 def template(hosts: tuple[str, str] = ("172.16.0.2", "172.16.1.2")) -> dict[str, Any]:
@@ -198,28 +202,22 @@ def load_robot_file(path: str | os.PathLike[str], *, require_calibration: bool =
             )
             for a, pose in zip(arms, poses, strict=True)
         )
-        offset = np.asarray(document.get("tool_offset", [0.0, 0.0, 0.0]), dtype=np.float64)
     except (KeyError, TypeError, ValueError) as error:
         raise BackendError(f"robot file {source} is malformed: {error}") from error
-    if offset.shape != (3,) or not np.all(np.isfinite(offset)):
-        raise BackendError(f"{source}: tool_offset must be three numbers in metres")
     try:
         shared = {k: v for k, v in document.items() if k in _SHARED}
         config = FrankaConfig(
-            arms=arm_configs,
-            collision=collision,
-            end_effector=end_effector,
-            tool_offset=(float(offset[0]), float(offset[1]), float(offset[2])),
-            **shared,
+            arms=arm_configs, collision=collision, end_effector=end_effector, **shared
         )
     except (TypeError, ValueError) as error:
         raise BackendError(f"robot file {source} is malformed: {error}") from error
+    except BackendError as error:  # a value out of range (FrankaConfig's checks)
+        raise BackendError(f"robot file {source}: {error}") from error
     return RobotFile(
         path=source,
         config=config,
         calibration_path=calibration_path,
         calibrated=calibrated,
-        tool_offset=offset,
         notes=tuple(notes),
     )
 
