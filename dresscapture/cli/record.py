@@ -318,8 +318,10 @@ def _record_trial(
         if args.backend == "synthetic":  # the twin's expert grasps the garment itself
             grasp_garment(backend)  # refuses to go on when a hand closed on nothing
         elif args.backend == "real":
-            config = backend.config  # type: ignore[attr-defined]
-            _prepare_real(backend, prompts, tuple(a.gripper for a in config.arms))
+            from dresscapture.robots.franka import FrankaBackend
+
+            assert isinstance(backend, FrankaBackend)  # what _real opened
+            _prepare_real(backend, prompts, tuple(a.gripper for a in backend.config.arms))
         backend.set_mode(Mode.GUIDING)
         recorder = Recorder(backend, store, trial=trial, live=live)
         # The trial out of the total, seconds recorded (of --duration when given), and the
