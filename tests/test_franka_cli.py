@@ -14,6 +14,7 @@ from dresscapture.cli.replay import KEYPOINTS
 from dresscapture.cli.robot import _calibrate, _keypoints
 from dresscapture.errors import BackendError, GeometryError
 from dresscapture.policy import BimanualPolicy
+from dresscapture.replay.runner import robot_time_limit
 from dresscapture.robots.base import Mode
 from dresscapture.robots.franka import FrankaBackend
 from dresscapture.robots.franka.robot_file import load_robot_file
@@ -136,7 +137,7 @@ def test_robot_file_check_calibrate_recover_and_replay(sim_pair, tmp_path, capsy
     # The wall-clock limit from the simulated robots' measured rate (slower than real time).
     duration = float(out.split("planned duration ")[1].split(" s")[0])
     with FrankaBackend(replace(load_robot_file(robots).config, realtime=False)) as backend:
-        timeout = wall_timeout(backend, duration)
+        timeout = wall_timeout(backend, robot_time_limit(duration))
     store = tmp_path / "sessions"
     run = ["--run", "--yes", "--speed", "0.15", "--store", str(store), "--timeout", str(timeout)]
     assert main(["replay", *common, *run]) == 0

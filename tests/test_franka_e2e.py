@@ -17,6 +17,7 @@ from dresscapture.errors import BackendError
 from dresscapture.kinematics import ArmKinematics
 from dresscapture.policy import BimanualPolicy
 from dresscapture.replay import EndReason, Replay, SafetyLimits, Workspace, plan_replay
+from dresscapture.replay.runner import robot_time_limit
 from dresscapture.robots.base import Gripper, Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
 from dresscapture.synthetic import seated_arm, synthetic_demonstrations
@@ -160,7 +161,9 @@ def test_generated_path_replays_on_both_arms_under_the_speed_cap(robot, policy):
         covariances=generated.position_covariances,
     )
     assert plan.preview.duration > 5.0 and plan.preview.limited_by == "speed cap"
-    result = Replay(robot, plan).run(timeout=wall_timeout(robot, plan.path.duration))
+    result = Replay(robot, plan).run(
+        timeout=wall_timeout(robot, robot_time_limit(plan.path.duration))
+    )
     assert result.reason is EndReason.COMPLETED, result.message
     assert result.peak_speed.shape == (2,)
     assert np.all(result.peak_speed > 0.8 * limits.planning_speed), result.peak_speed
@@ -233,7 +236,7 @@ def test_killed_server_mid_replay_stops_the_other_arm_with_a_clear_error(sim_pai
             plan = plan_replay(positions, state, robot.info.arms, limits, covariances=covariances)
             rate = robot_rate(robot)  # robot seconds per wall second, for the waits below
             kill = KillMidPath(servers[1], plan.path, at=0.8)
-            timeout = wall_timeout(robot, plan.path.duration)
+            timeout = wall_timeout(robot, robot_time_limit(plan.path.duration))
             result = Replay(robot, plan, on_states=kill).run(timeout=timeout)
             ended = time.monotonic()
             assert kill.killed_at is not None, (

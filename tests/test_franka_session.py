@@ -16,6 +16,7 @@ from dresscapture.capture import Recorder, raise_process_priority
 from dresscapture.errors import BackendError
 from dresscapture.replay import EndReason, Replay, SafetyLimits, plan_replay
 from dresscapture.replay.recording import ReplayRecording
+from dresscapture.replay.runner import robot_time_limit
 from dresscapture.robots.base import Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
 from dresscapture.session.reader import read_session
@@ -146,7 +147,7 @@ def test_replay_recorded_and_a_server_killed_mid_replay_leaves_a_valid_session(t
                 recording.start(plan.path)
                 # The server dies 0.8 s into the path; every state goes to the file first.
                 kill = KillMidPath(servers[1], plan.path, at=0.8, then=recording.write_states)
-                timeout = wall_timeout(backend, plan.path.duration)
+                timeout = wall_timeout(backend, robot_time_limit(plan.path.duration))
                 result = Replay(backend, plan, on_states=kill).run(timeout=timeout)
                 recording.finish(result.reason, result.message)
             assert kill.killed_at is not None, (

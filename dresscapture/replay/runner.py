@@ -212,6 +212,13 @@ class Replay:
         )
 
 
+def robot_time_limit(duration: float) -> float:
+    """Robot-clock time a replay of a ``duration`` s path may take before it ends as overdue,
+    s: twice the path, and at least 5 s more (a generator that lost time runs late, see
+    :class:`dresscapture.replay.watch.Watch`)."""
+    return duration + max(5.0, duration)
+
+
 #: Below this share of the expected control cycles the robot side counts as having fallen behind.
 _BEHIND = 0.9
 
@@ -228,7 +235,7 @@ class _Clock:
     def __init__(self, duration: float, rate_hz: float) -> None:
         self.duration = duration
         self.rate_hz = rate_hz
-        self.robot_limit = duration + max(5.0, duration)
+        self.robot_limit = robot_time_limit(duration)
         self.robot_start = 0.0
         self.wall_start = 0.0
         self.robot_now = 0.0
