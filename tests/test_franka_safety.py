@@ -37,6 +37,7 @@ from dresscapture.robots.franka.robot_file import FORMAT_VERSION, load_robot_fil
 from tests.franka_recording import RecordingSim, generator_output
 from tests.franka_servers import (
     HANG_GUARD,
+    STALL_TIMEOUT,
     base_pose,
     move_arm,
     wait_robot_time,
@@ -52,6 +53,7 @@ def config(hosts, **shared) -> FrankaConfig:
         FrankaArmConfig(name=name, host=host, base_pose=base_pose(i))
         for i, (name, host) in enumerate(zip(("left", "right"), hosts, strict=True))
     )
+    shared.setdefault("stall_timeout", STALL_TIMEOUT)  # a simulated server, not a control box
     return FrankaConfig(arms=arms, realtime=False, **shared)
 
 
