@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from dresscapture.cli import main
+from dresscapture.cli.replay import describe
+from dresscapture.replay import EndReason
+from dresscapture.replay.runner import ReplayResult
 
 
 @pytest.mark.parametrize(
@@ -28,3 +32,28 @@ def test_bad_arguments_are_refused_before_any_work(tmp_path, capsys, extra, mess
     assert status == 2 and message in err, err
     assert "policy" not in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_the_run_summary_gives_each_arms_lag_behind_the_schedule_where_it_is_known():
+    def result(max_lag):
+        return ReplayResult(
+            reason=EndReason.COMPLETED,
+            message="the path ran to its end",
+            times=np.linspace(0.0, 12.5, 5),
+            seq=np.arange(5),
+            positions=np.zeros((2, 5, 3)),
+            arms=(0, 1),
+            peak_speed=np.array([0.07, 0.068]),
+            max_deviation=np.array([0.002, 0.004]),
+            stop_latency=None,
+            max_lag=max_lag,
+        )
+
+    lines = describe(result(np.array([0.28, 1.5])))
+    assert lines[2] == (
+        "arm 1: peak measured speed 0.070 m/s, largest deviation from the path 0.2 cm, "
+        "at most 0.28 s behind the schedule"
+    )
+    assert lines[3].endswith("0.4 cm, at most 1.50 s behind the schedule")
+    for unknown in (None, np.zeros(2)):  # the twin keeps the schedule
+        assert all("behind" not in line for line in describe(result(unknown)))
