@@ -46,6 +46,16 @@ _FRESH_PAUSE = 0.0006
 #: slower than the wall clock, and a busy computer delays the control thread's last cycles).
 STOP_TIMEOUT = 5.0
 
+#: How many times in a row a hold is started again after franky's trajectory planner failed on
+#: it. A planner failure ends the motion as ``robot.stop()`` does — libfranka's control loop
+#: catches it and sends StopMove (``ControlLoop::operator()``, ``Robot::Impl::cancelMotion``),
+#: so the robot stands and holds where it is, with no reflex and nothing to recover. franky
+#: plans each Cartesian motion from the commanded state of its first cycle and extrapolates
+#: cycles its control thread missed; on a busy computer that state can be one Ruckig cannot
+#: synchronise ("Motion planner failed with error code -111"). A hold is the pose the arm
+#: stands at, so it starts again from there; a planner that keeps failing is a fault.
+HOLD_RESTARTS = 3
+
 #: After a grasp, how long the fingers may take to come to rest, s, and the finger speed under
 #: which they count as at rest, m/s (2 % of the default finger speed, ``gripper_speed``).
 _GRASP_SETTLE = 1.0
@@ -101,6 +111,13 @@ class FrankaArm:
         it a busy computer makes it miss control cycles (see the real-time set-up)."""
         self.torque_motion = False
         """Whether the motion started last is a torque motion (its stop motion is one too)."""
+        self.holding = False
+        """Whether the motion started last is a hold (:meth:`start_hold`)."""
+        self.hold_restarts = 0
+        """How often the running hold was started again after a planner failure."""
+        # Held while a motion or a stop motion is started, and while the reader decides what a
+        # failed motion means: a hold started again never replaces a stop motion.
+        self._motion_lock = threading.RLock()
         self.last_stop_motion = ""
         """The franky stop motion that ended the last motion on a mode change ("" if none)."""
         self.collision: CollisionBehavior | None = None
@@ -270,11 +287,14 @@ class FrankaArm:
             if self.robot.join_motion(timeout=0.0):
                 self.in_motion.clear()
         except Exception as error:
-            if self.stop_requested.is_set() and messages.ended_by_stop(error):
-                if not messages.is_preemption(error):
-                    _log.warning("arm %r stopped without its stop motion: %s", self.name, error)
-                self.in_motion.clear()
-                return
+            with self._motion_lock:
+                if self.stop_requested.is_set() and messages.ended_by_stop(error):
+                    if not messages.is_preemption(error):
+                        _log.warning("arm %r stopped without its stop motion: %s", self.name, error)
+                    self.in_motion.clear()
+                    return
+                if self._restart_hold(error):
+                    return
             # The fault is recorded before the motion counts as ended: a replay that sees the
             # motion finished must also see why (else a lost arm would read as a completed path).
             self._on_fault(self.index, messages.explain_motion(error, self.name, self.host))
@@ -294,24 +314,54 @@ class FrankaArm:
 
     # -- motions ------------------------------------------------------------------------------
 
-    def start(self, motion: Any) -> None:
-        """Start ``motion`` asynchronously in franky's C++ control thread.
+    def start(self, motion: Any, *, hold: bool = False) -> None:
+        """Start ``motion`` asynchronously in franky's C++ control thread (``hold``: it is
+        :meth:`hold_motion`'s).
 
         franky creates that thread from the calling one, so the caller is raised to the highest
         realtime priority around the call where the system permits it (libfranka puts its
         control loop there too) — the control thread inherits it — and lowered again at once.
         """
-        self.stop_requested.clear()
-        saved = scheduling()
-        raise_scheduling(CONTROL_PRIORITY)
+        with self._motion_lock:
+            self.stop_requested.clear()
+            saved = scheduling()
+            raise_scheduling(CONTROL_PRIORITY)
+            try:
+                self.robot.move(motion, asynchronous=True)
+            except Exception as error:
+                raise messages.explain_motion(error, self.name, self.host) from error
+            finally:
+                restore_scheduling(saved)
+            self.torque_motion = isinstance(motion, self._franky.BaseTorqueMotion)
+            self.holding = hold
+            self.in_motion.set()
+
+    def start_hold(self) -> None:
+        """Hold the pose the arm stands at (:meth:`hold_motion`); see :data:`HOLD_RESTARTS`."""
+        with self._motion_lock:
+            self.hold_restarts = 0
+            self.start(self.hold_motion(), hold=True)
+
+    def _restart_hold(self, error: BaseException) -> bool:
+        """Start the hold again after franky's planner failed on it (:data:`HOLD_RESTARTS`);
+        False where that does not apply: another motion, another error, a stop asked for, or
+        the restarts used up. Called with the motion lock held."""
+        if not (self.holding and messages.planner_failed(error)) or self.stop_requested.is_set():
+            return False
+        if self.hold_restarts >= HOLD_RESTARTS:
+            return False
+        self.hold_restarts += 1
+        _log.warning(
+            "arm %r: franky's planner failed on the hold (%s); the robot stopped in place, "
+            "holding again from there (%d of %d)",
+            self.name, error, self.hold_restarts, HOLD_RESTARTS,
+        )  # fmt: skip
         try:
-            self.robot.move(motion, asynchronous=True)
-        except Exception as error:
-            raise messages.explain_motion(error, self.name, self.host) from error
-        finally:
-            restore_scheduling(saved)
-        self.torque_motion = isinstance(motion, self._franky.BaseTorqueMotion)
-        self.in_motion.set()
+            self.start(self.hold_motion(), hold=True)
+        except BackendError as again:
+            _log.warning("arm %r: the hold did not start again: %s", self.name, again)
+            return False
+        return True
 
     @property
     def commanded(self) -> bool:
@@ -330,12 +380,13 @@ class FrankaArm:
             return False
         franky = self._franky
         motion = franky.TorqueStopMotion() if self.torque_motion else franky.CartesianStopMotion()
-        self.stop_requested.set()
-        try:
-            self.robot.move(motion, asynchronous=True)
-        except Exception as error:
-            _log.warning("arm %r: the stop motion did not start (%s)", self.name, error)
-            return False
+        with self._motion_lock:
+            self.stop_requested.set()
+            try:
+                self.robot.move(motion, asynchronous=True)
+            except Exception as error:
+                _log.warning("arm %r: the stop motion did not start (%s)", self.name, error)
+                return False
         self.last_stop_motion = type(motion).__name__
         return True
 

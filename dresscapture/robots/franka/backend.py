@@ -326,7 +326,7 @@ class FrankaBackend(Backend):
                 arm.start(arm.zero_torque_motion(self._kin.lower, self._kin.upper))
             # "robot" guiding: no FCI motion; the operator guides with the flange buttons.
             elif mode is Mode.HOLD:
-                arm.start(arm.hold_motion())
+                arm.start_hold()
         self._mode = mode
 
     def follow(self, path: TimedPath) -> None:

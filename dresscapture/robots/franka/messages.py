@@ -114,6 +114,12 @@ def is_preemption(error: BaseException) -> bool:
     return "Move command preempted!" in str(error)
 
 
+def planner_failed(error: BaseException) -> bool:
+    """True for franky's trajectory planner failing inside a motion ("Motion planner failed
+    with error code ..."); libfranka then ends the motion as ``robot.stop()`` does."""
+    return "Motion planner failed" in str(error)
+
+
 def ended_by_stop(error: BaseException) -> bool:
     """True for what a motion ends with once it was asked to stop: libfranka's preemption by
     ``stop()`` (:func:`is_preemption`), or franky's motion planner failing to plan a stop
@@ -122,4 +128,4 @@ def ended_by_stop(error: BaseException) -> bool:
     without the ramp. Seen on franky-sim on a busy machine, where the simulated arm catches up
     on missed commands faster than the limits the stop is planned within.
     """
-    return is_preemption(error) or "Motion planner failed" in str(error)
+    return is_preemption(error) or planner_failed(error)

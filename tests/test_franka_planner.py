@@ -1,0 +1,143 @@
+"""franky's trajectory planner failing inside a motion, on the real bindings against simulated
+FR3 servers that make it fail at a known moment
+(:class:`tests.franka_planner_failure.PlannerFailureSim`).
+
+libfranka ends such a motion as ``robot.stop()`` does: the robot stands where it is. A hold is
+started again from there; a replay is not — it ends with the arm's error.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+import pytest
+
+from dresscapture.errors import BackendError
+from dresscapture.replay import SafetyLimits, plan_replay
+from dresscapture.robots.base import Mode
+from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
+from dresscapture.robots.franka.arm import HOLD_RESTARTS
+from tests.franka_planner_failure import PlannerFailureSim
+from tests.franka_servers import (
+    HANG_GUARD,
+    STALL_TIMEOUT,
+    base_pose,
+    wait_still,
+    wall_timeout,
+)
+
+pytestmark = [pytest.mark.franky_sim, pytest.mark.timeout(HANG_GUARD)]
+
+
+def config(hosts) -> FrankaConfig:
+    arms = tuple(
+        FrankaArmConfig(name=name, host=host, base_pose=base_pose(i))
+        for i, (name, host) in enumerate(zip(("left", "right"), hosts, strict=True))
+    )
+    return FrankaConfig(arms=arms, realtime=False, stall_timeout=STALL_TIMEOUT)
+
+
+@pytest.fixture(scope="module")
+def failing_pair():
+    server = PlannerFailureSim(count=2)
+    server.start()
+    try:
+        yield server
+    finally:
+        server.kill()
+
+
+@pytest.fixture
+def backend(failing_pair):
+    failing_pair.fail_next_cartesian_motions(0)
+    with FrankaBackend(config(failing_pair.hosts)) as backend:
+        yield backend
+    failing_pair.fail_next_cartesian_motions(0)
+
+
+def wait_for_fault(backend, robot_seconds: float, limit: float) -> BackendError | None:
+    """Drain states for ``robot_seconds`` of robot time, at most ``limit`` s of wall clock (a
+    :func:`wall_timeout` measured before the motion began); the fault that ended it, if any."""
+    deadline = time.monotonic() + limit
+    try:
+        until = backend.read_state().time + robot_seconds
+        while time.monotonic() < deadline:
+            states = backend.drain(timeout=0.05)
+            if states and states[-1].time >= until:
+                return None
+    except BackendError as error:
+        return error
+    raise AssertionError(f"{robot_seconds} s of robot time did not pass in {limit:.1f} s")
+
+
+def test_a_hold_the_planner_fails_on_starts_again_where_the_arm_stands(
+    failing_pair, backend, caplog
+):
+    backend.set_mode(Mode.GUIDING)
+    wait_still(backend, 0)
+    wait_still(backend, 1)
+    before = backend.read_state()
+    limit = wall_timeout(backend, 1.0)
+    failing_pair.fail_next_cartesian_motions(2)
+    with caplog.at_level(logging.WARNING, logger="dresscapture.robots.franka.arm"):
+        backend.set_mode(Mode.HOLD)  # both holds: the first two Cartesian starts fail
+        assert wait_for_fault(backend, 1.0, limit) is None
+    assert failing_pair.failures_left() == 0
+    arms = backend._arms
+    assert sum(arm.hold_restarts for arm in arms) == 2
+    assert all(arm.in_motion.is_set() and arm.holding for arm in arms)
+    warned = [r.getMessage() for r in caplog.records if "planner failed on the hold" in r.message]
+    assert len(warned) == 2 and all("error code -100" in text for text in warned)
+    after = backend.read_state()
+    moved = [
+        float(np.linalg.norm(a.ee_position - b.ee_position))
+        for a, b in zip(after.arms, before.arms, strict=True)
+    ]
+    print(f"held again after the planner failed: the arms moved {np.round(moved, 5)} m")
+    assert max(moved) < 0.002
+    # The arms take the next command as usual.
+    backend.set_mode(Mode.GUIDING)
+    assert [arm.last_stop_motion for arm in arms] == ["CartesianStopMotion"] * 2
+
+
+def test_a_hold_the_planner_keeps_failing_on_is_a_fault_naming_the_arm(failing_pair, backend):
+    backend.set_mode(Mode.GUIDING)
+    wait_still(backend, 0)
+    limit = wall_timeout(backend, 2.0)
+    # Every start of both holds fails: each arm's hold and its restarts.
+    failing_pair.fail_next_cartesian_motions(2 * (HOLD_RESTARTS + 1))
+    backend.set_mode(Mode.HOLD)
+    error = wait_for_fault(backend, 2.0, limit)
+    assert error is not None
+    assert "Motion planner failed with error code -100" in str(error)
+    assert "arm 'left'" in str(error) or "arm 'right'" in str(error)
+    failed = [arm for arm in backend._arms if arm.name in str(error)]
+    assert failed[0].hold_restarts == HOLD_RESTARTS
+    with pytest.raises(BackendError, match="refuse new commands"):
+        backend.set_mode(Mode.HOLD)
+    failing_pair.fail_next_cartesian_motions(0)
+    backend.recover()
+    limit = wall_timeout(backend, 0.5)
+    backend.set_mode(Mode.HOLD)
+    assert wait_for_fault(backend, 0.5, limit) is None
+
+
+def test_a_replay_the_planner_fails_on_ends_with_the_arms_error(failing_pair, backend):
+    backend.set_mode(Mode.GUIDING)
+    start = wait_still(backend, 0)
+    state = backend.read_state()
+    steps = np.linspace(0.0, 1.0, 60)[:, None]
+    plan = plan_replay(
+        (start + steps * np.array([0.0, 0.0, 0.05]))[None], state, backend.info.arms,
+        SafetyLimits(), arms=(0,),
+    )  # fmt: skip
+    limit = wall_timeout(backend, plan.path.duration)
+    failing_pair.fail_next_cartesian_motions(1)
+    backend.follow(plan.path)  # from guiding: a new Cartesian motion on the robot
+    error = wait_for_fault(backend, plan.path.duration, limit)
+    assert error is not None and "arm 'left'" in str(error)
+    assert "Motion planner failed with error code -100" in str(error)
+    assert backend._arms[0].hold_restarts == 0 and not backend._arms[0].holding
+    assert backend.motion_finished()  # ended by the fault, which the replay then reports
