@@ -266,6 +266,24 @@ def robot_rate(backend, seconds: float = 0.5) -> float:
     return rate
 
 
+def steady_rate(backend, *, window: float = 0.25, agree: float = 0.2, limit: float = 20.0) -> float:
+    """Wait until the simulated robots' clock runs at a steady rate, and return that rate.
+
+    A franky-sim process just started runs its first second or so far slower than later (27 %
+    of real time measured beside two busy processes, then 60-80 %), and libfranka's state
+    stream with it. Measures :func:`robot_rate` over ``window`` s until two measurements in a
+    row agree within ``agree`` (relative), for at most ``limit`` s.
+    """
+    deadline = time.monotonic() + limit
+    previous = robot_rate(backend, window)
+    while time.monotonic() < deadline:
+        rate = robot_rate(backend, window)
+        if abs(rate - previous) <= agree * max(rate, previous):
+            return rate
+        previous = rate
+    raise RuntimeError(f"the simulated robots' clock did not settle to a steady rate in {limit} s")
+
+
 def wall_timeout(backend, robot_seconds: float, *, margin: float = 2.0) -> float:
     """A wall-clock timeout for ``robot_seconds`` of robot time at the measured rate:
     ``margin`` times what the robot needs at the rate it runs now, plus a few seconds."""

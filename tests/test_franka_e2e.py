@@ -29,6 +29,7 @@ from tests.franka_servers import (
     base_pose,
     realtime_readers,
     robot_rate,
+    steady_rate,
     stream_bounds,
     wait_robot_time,
     wall_timeout,
@@ -94,13 +95,18 @@ def test_connect_reads_both_arms_in_world_at_the_control_rate(robot):
         # The robot's O_T_EE composed with the base pose agrees with our FR3 model.
         np.testing.assert_allclose(s.ee_pose, base_pose(arm) @ KIN.fk(s.q), atol=2e-3)
         assert 0.0 < s.gripper_width <= 0.08
+    # One second of the robot clock, once the simulated robots run steadily after start-up.
+    rate = steady_rate(robot)
     robot.drain(timeout=0.0)
-    time.sleep(1.0)
+    time.sleep(1.0 / rate)
     states = robot.drain(timeout=0.0)
     seq = np.array([s.seq for s in states])
+    coverage, largest = stream_bounds(robot, 0.8, 10)
+    share = len(seq) / (seq[-1] - seq[0] + 1)
+    print(f"{share:.1%} of {seq[-1] - seq[0] + 1} cycles at {rate:.0%} of real time")
     assert np.all(np.diff(seq) >= 1)
-    assert np.diff(seq).max() <= 10
-    assert len(seq) >= 0.8 * (seq[-1] - seq[0] + 1)
+    assert np.diff(seq).max() <= largest
+    assert share >= coverage
     np.testing.assert_allclose(np.diff([s.time for s in states]), np.diff(seq) / 1000.0)
 
 
