@@ -144,6 +144,31 @@ def test_degenerate_keypoints_are_rejected_and_never_stored(tmp_path):
     assert len(rejected) == 1 and "mm apart" in rejected[0].message
 
 
+def test_marks_carry_the_robot_clock_when_they_are_made_not_the_last_drain(tmp_path):
+    """The operator's marks (a demonstration's start and end) are stamped with the backend's
+    newest state, so the span between two marks is the robot time between them, however far
+    behind the capture loop's last drain is."""
+    store = SessionStore(tmp_path)
+    spans = []
+    with (
+        SyntheticBackend() as robot,
+        Recorder(robot, store, trial=TRIAL) as recorder,
+    ):
+        robot.set_mode(Mode.GUIDING)
+        time.sleep(0.2)
+        for _ in range(20):
+            before = robot.read_state().time
+            recorder.mark(EventKind.DEMONSTRATION_START, "operator guides both arms")
+            after = robot.read_state().time
+            spans.append((before, after))
+            time.sleep(0.013)  # out of step with the capture loop's drains
+    session = read_session(recorder.result.path)
+    stamped = session.event_times(EventKind.DEMONSTRATION_START)
+    assert len(stamped) == len(spans)
+    for time_, (before, after) in zip(stamped, spans, strict=True):
+        assert before <= time_ <= after
+
+
 def test_a_robot_error_closes_the_recording_cleanly_and_marks_it(tmp_path):
     store = SessionStore(tmp_path)
     started = time.monotonic()

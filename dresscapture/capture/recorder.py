@@ -216,8 +216,15 @@ class Recorder:
         self._event(EventKind.PATH_STARTED, source)
 
     def _now(self) -> float:
-        latest = self._latest
-        return latest.time if latest is not None else 0.0
+        """The robot clock now, for an event: the backend's newest state (``clock``). The
+        capture loop's last drained state is up to a drain behind (its wait, longer on a busy
+        computer), so an operator's two marks stamped with it would be that much off the robot
+        time between them. The drained state where the backend gives no time (a fault)."""
+        try:
+            return self.backend.clock()
+        except BackendError:
+            latest = self._latest
+            return latest.time if latest is not None else 0.0
 
     def _put_op(self, func: Callable[[SessionWriter], None]) -> None:
         self._handoff.put_op(func)

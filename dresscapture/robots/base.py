@@ -318,6 +318,15 @@ class Backend(ABC):
     def read_state(self) -> RobotState:
         """The newest state of both arms."""
 
+    def clock(self) -> float:
+        """The robot clock of the newest state, s: when an event happens (an operator's mark).
+
+        Leaves any error the robot reported to :meth:`drain` (a backend that reports an error
+        once must not hand it to a caller that only asks the time); raises
+        :class:`BackendError` where it has no time to give.
+        """
+        return self.read_state().time
+
     @abstractmethod
     def drain(self, timeout: float = 0.1) -> list[RobotState]:
         """Every state since the previous call, oldest first, one per control cycle.

@@ -315,6 +315,12 @@ class SimBackend(Backend):
             assert self._latest is not None
             return self._latest
 
+    def clock(self) -> float:
+        self.require_connected()
+        with self._lock:
+            assert self._latest is not None
+            return self._latest.time
+
     def drain(self, timeout: float = 0.1) -> list[RobotState]:
         self._raise_pending_error()
         self.require_connected()
