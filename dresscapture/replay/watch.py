@@ -43,6 +43,22 @@ class EndReason(enum.Enum):
     TIMEOUT = "timeout"
 
 
+def closest_on_segments(
+    points: FloatArray, start: FloatArray, step: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Each point's closest point on each segment ``start`` to ``start + step``.
+
+    ``points`` is (..., K, 3), ``start`` and ``step`` (..., S, 3) with the same leading axes.
+    Returns the position along each segment (..., K, S) in [0, 1], the closest points
+    (..., K, S, 3) and their distances (..., K, S).
+    """
+    length2 = np.maximum(np.einsum("...si,...si->...s", step, step), 1e-18)  # (..., S)
+    rel = points[..., :, None, :] - start[..., None, :, :]  # (..., K, S, 3)
+    u = np.clip(np.einsum("...ksi,...si->...ks", rel, step) / length2[..., None, :], 0.0, 1.0)
+    closest = start[..., None, :, :] + u[..., None] * step[..., None, :, :]
+    return u, closest, np.linalg.norm(points[..., :, None, :] - closest, axis=-1)
+
+
 class Watch:
     """Per-state checks: band, workspace, speed. Accumulates what was executed.
 
@@ -149,10 +165,7 @@ class Watch:
             last = max(last, first + 2)
             start = path.positions[row, first : last - 1]  # (S, 3)
             step = path.positions[row, first + 1 : last] - start
-            length2 = np.maximum(np.einsum("si,si->s", step, step), 1e-18)
-            rel = commanded[:, None] - start[None]  # (K, S, 3)
-            u = np.clip(np.einsum("ksi,si->ks", rel, step) / length2, 0.0, 1.0)
-            distance = np.linalg.norm(rel - u[..., None] * step[None], axis=-1)  # (K, S)
+            u, _, distance = closest_on_segments(commanded, start, step)  # (K, S)
             begins = times[first : last - 1]
             distance = np.where(begins[None] <= reach[:, None], distance, np.inf)
             best = np.argmin(distance, axis=-1)
@@ -191,11 +204,7 @@ class Watch:
         first, last = int(lo.min()), int(hi.max())
         start = path.positions[:, first : last - 1]  # (A, S, 3) segment starts
         step = path.positions[:, first + 1 : last] - start
-        length2 = np.maximum(np.einsum("asi,asi->as", step, step), 1e-18)  # (A, S)
-        rel = measured[:, :, None] - start[:, None]  # (A, K, S, 3)
-        u = np.clip(np.einsum("aksi,asi->aks", rel, step) / length2[:, None], 0, 1)
-        closest = start[:, None] + u[..., None] * step[:, None]  # (A, K, S, 3)
-        distance = np.linalg.norm(measured[:, :, None] - closest, axis=-1)  # (A, K, S)
+        u, closest, distance = closest_on_segments(measured, start, step)  # (A, K, S)
         segment = first + np.arange(start.shape[1])  # (S,)
         inside = (segment >= lo[..., None]) & (segment < hi[..., None] - 1)  # (A, K, S)
         distance = np.where(inside, distance, np.inf)
