@@ -117,8 +117,10 @@ def test_a_hold_the_planner_keeps_failing_on_is_a_fault_naming_the_arm(failing_p
     assert failed[0].hold_restarts == HOLD_RESTARTS
     with pytest.raises(BackendError, match="refuse new commands"):
         backend.set_mode(Mode.HOLD)
+    assert backend.fault == str(error)  # what the app's Recover arms shows, until recovered
     failing_pair.fail_next_cartesian_motions(0)
     backend.recover()
+    assert backend.fault is None
     limit = wall_timeout(backend, 0.5)
     backend.set_mode(Mode.HOLD)
     assert wait_for_fault(backend, 0.5, limit) is None

@@ -127,3 +127,46 @@ def test_the_live_toggle_serves_the_next_recording_to_foxglove(qtbot, window):
         window.status.live.click()
         assert window.live_server is None and not window.status.live.isChecked()
         assert "--live" in window.errors.message
+
+
+def test_a_robot_error_offers_the_arms_recovery_and_it_clears_the_error(
+    qtbot, tmp_path, monkeypatch
+):
+    from dresscapture.errors import BackendError
+    from dresscapture.robots.base import Mode
+    from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
+    from ui import backends
+
+    # A synthetic pair whose arms stop with a simulated reflex 0.2 s after connecting.
+    monkeypatch.setattr(
+        backends, "make_backend", lambda choice: SyntheticBackend(SyntheticConfig(fail_after=0.2))
+    )
+    before = sys.getswitchinterval()
+    make_application()
+    config = AppConfig(
+        backend=BackendChoice(kind="synthetic"), store=tmp_path, warm_up_training=False
+    )
+    window = MainWindow(config)
+    qtbot.addWidget(window)
+    window.show()
+    window.start()
+    qtbot.waitUntil(lambda: window.backend is not None, timeout=30_000)
+    backend = window.backend
+    assert not window.status.recover.isVisible()  # no error, nothing to recover
+    backend.set_mode(Mode.GUIDING)
+    with pytest.raises(BackendError, match="reflex"):
+        for _ in range(100):
+            backend.drain(timeout=0.05)
+    qtbot.waitUntil(window.status.recover.isVisible, timeout=10_000)
+    assert window.status.recover.isEnabled()
+    assert "simulated reflex" in window.status.recover.toolTip()
+    assert "A robot error stopped the arms" in window.errors.message
+    with pytest.raises(BackendError, match="refuse new commands until recovered"):
+        backend.set_mode(Mode.GUIDING)
+    window.status.recover.click()
+    qtbot.waitUntil(lambda: not window.status.recover.isVisible(), timeout=10_000)
+    assert backend.fault is None
+    backend.set_mode(Mode.GUIDING)  # the arms take commands again
+    assert backend.mode is Mode.GUIDING
+    window.close()
+    sys.setswitchinterval(before)

@@ -61,6 +61,10 @@ class AppConfig:
     """Serve recordings live from the start (``dresscapture gui --live``)."""
 
 
+#: How often the window asks the backend whether a robot error stopped the arms, ms.
+FAULT_POLL_MS = 250
+
+
 class MainWindow(QtWidgets.QMainWindow):
     """The app's window."""
 
@@ -104,6 +108,13 @@ class MainWindow(QtWidgets.QMainWindow):
         self.status.backend_requested.connect(self.set_backend_kind)
         self.live_server: LiveServer | None = None
         self.status.live_toggled.connect(self.set_live)
+        self._recovering: Task | None = None
+        self._fault_shown: str | None = None
+        self.status.recover_requested.connect(self.recover_arms)
+        self._fault_timer = QtCore.QTimer(self)
+        self._fault_timer.setInterval(FAULT_POLL_MS)
+        self._fault_timer.timeout.connect(self._show_fault)
+        self._fault_timer.start()
 
         central = QtWidgets.QWidget()
         layout = QtWidgets.QVBoxLayout(central)
@@ -281,6 +292,48 @@ class MainWindow(QtWidgets.QMainWindow):
         self.statusBar().clearMessage()
         self.errors.show_error(f"Could not connect the backend: {message}")
         self.backend_ready.emit(None)
+
+    # -- recovery -----------------------------------------------------------------------------
+
+    def _show_fault(self) -> None:
+        """Offer the arms' recovery while the backend reports a robot error (polled); a new
+        error is shown in the banner too, whatever the arms were doing."""
+        backend = self.backend
+        fault = backend.fault if backend is not None else None
+        if fault is not None and fault != self._fault_shown:
+            self.errors.show_error(f"A robot error stopped the arms: {fault}")
+        self._fault_shown = fault
+        self.status.show_fault(fault, recovering=self._recovering is not None)
+
+    def recover_arms(self) -> None:
+        """The backend's error recovery (the real pair: libfranka's automatic error recovery on
+        both arms, reconnecting a lost one), off the GUI thread; as ``robot recover``."""
+        backend = self.backend
+        if backend is None or self._recovering is not None:
+            return
+
+        def work(report: Report, cancel: threading.Event) -> None:
+            report(0.0, "recovering the arms")
+            backend.recover()
+
+        task = Task("recover arms", work, self)
+        task.done.connect(self._on_recovered)
+        task.failed.connect(self._on_recover_failed)
+        self._recovering = task
+        self._show_fault()
+        self.statusBar().showMessage("recovering the arms…")
+        task.start()
+
+    def _on_recovered(self, _: object) -> None:
+        self._recovering = None
+        self._show_fault()
+        self.statusBar().showMessage("the arms are recovered: they take commands again", 10_000)
+
+    def _on_recover_failed(self, message: str) -> None:
+        self._recovering = None
+        self._show_fault()
+        self.statusBar().clearMessage()
+        self.errors.show_error(f"The arms' recovery failed: {message}")
 
     def _on_capture_status(self, status: CaptureStatus) -> None:
         self.status.set_capture(status.samples, status.dropped, status.max_gap, status.elapsed)

@@ -36,6 +36,7 @@ class BackendStatusBar(QtWidgets.QStatusBar):
 
     backend_requested = QtCore.Signal(str)  # "sim", "real" or "synthetic"
     live_toggled = QtCore.Signal(bool)  # the operator switched the Foxglove live view
+    recover_requested = QtCore.Signal()  # the operator asked for the arms' error recovery
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
@@ -70,6 +71,12 @@ class BackendStatusBar(QtWidgets.QStatusBar):
         self.live.clicked.connect(lambda checked: self.live_toggled.emit(bool(checked)))
         self.addPermanentWidget(self.live)
         self.show_live(None)
+        self.recover = QtWidgets.QPushButton("Recover arms")
+        self.recover.setObjectName("recoverArms")
+        self.recover.setStyleSheet("QPushButton { color: #b00020; font-weight: bold; }")
+        self.recover.clicked.connect(self.recover_requested)
+        self.addPermanentWidget(self.recover)
+        self.show_fault(None)
         self._store_path: Path | None = None
         self._nominal_hz: float | None = None
         self._info: BackendInfo | None = None
@@ -83,6 +90,21 @@ class BackendStatusBar(QtWidgets.QStatusBar):
         """The live view's state: serving at ``url``, or off."""
         self.live.setChecked(url is not None)
         self.live.setText(f"Foxglove live: {url}" if url else "Foxglove live: off")
+
+    def show_fault(self, message: str | None, *, recovering: bool = False) -> None:
+        """A robot error stopped the arms (``message``; None: none): offer their recovery,
+        greyed out while it runs (``recovering``)."""
+        self.recover.setVisible(message is not None)
+        self.recover.setEnabled(message is not None and not recovering)
+        self.recover.setText("Recovering…" if recovering else "Recover arms")
+        self.recover.setToolTip(
+            ""
+            if message is None
+            else f"{message}\n\nClear the area around the arms, then press this: the robots' "
+            "automatic error recovery, as `dresscapture robot recover` (an arm whose "
+            "connection was lost is reconnected). The arms refuse motion until then; the "
+            "hands still open."
+        )
 
     def set_backend(self, info: BackendInfo | None, connected: bool) -> None:
         """Show which backend is in use and whether it is connected."""

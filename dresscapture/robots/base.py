@@ -382,6 +382,12 @@ class Backend(ABC):
     def recover(self) -> None:  # noqa: B027 - optional hook, a no-op where there is nothing to clear
         """Clear a robot error (e.g. after a reflex) so motion can resume; no-op by default."""
 
+    @property
+    def fault(self) -> str | None:
+        """The robot error that stopped the arms and that :meth:`recover` clears (the arms
+        refuse motion commands until then), or None. Never raises: safe to poll."""
+        return None
+
     def require_connected(self) -> None:
         """Raise :class:`NotConnectedError` unless connected."""
         if not self.connected:

@@ -122,6 +122,7 @@ class SyntheticBackend(Backend):
         self._buffer: deque[RobotState] = deque(maxlen=self.config.buffer_cycles)
         self._latest: RobotState | None = None
         self._fault_fired = False  # fail_after fires once per connection
+        self._fault: str | None = None  # until recover(), as the real pair refuses commands
 
     # -- identity and connection -------------------------------------------------------------
 
@@ -259,10 +260,12 @@ class SyntheticBackend(Backend):
                     self._targets.clear()
                     self._path = None
                     self._buffer.clear()
-                    raise BackendError(
+                    self._fault = (
                         f"synthetic robot error (a simulated reflex) at t = {fail_after:.3f} s; "
-                        "the arms stopped. Call recover() before moving them again."
+                        "the arms stopped. Recover them (the app's Recover arms, recover()) "
+                        "before moving them again."
                     )
+                    raise BackendError(self._fault)
                 if self._buffer:
                     states = list(self._buffer)
                     self._buffer.clear()
@@ -275,8 +278,17 @@ class SyntheticBackend(Backend):
 
     # -- commands ----------------------------------------------------------------------------
 
-    def set_mode(self, mode: Mode) -> None:
+    @property
+    def fault(self) -> str | None:
+        return self._fault
+
+    def _check_usable(self) -> None:
         self.require_connected()
+        if self._fault is not None:
+            raise BackendError(f"{self._fault} (the arms refuse new commands until recovered)")
+
+    def set_mode(self, mode: Mode) -> None:
+        self._check_usable()
         if mode is Mode.FOLLOW:
             raise BackendError("FOLLOW is entered by follow(path), not by set_mode()")
         with self._lock:
@@ -303,7 +315,7 @@ class SyntheticBackend(Backend):
             self._targets.update(checked)
 
     def follow(self, path: TimedPath) -> None:
-        self.require_connected()
+        self._check_usable()
         with self._lock:
             self._advance()
             for arm in path.arms:
@@ -347,4 +359,5 @@ class SyntheticBackend(Backend):
 
     def recover(self) -> None:
         with self._lock:
+            self._fault = None
             self._mode = Mode.IDLE

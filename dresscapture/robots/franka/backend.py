@@ -426,6 +426,11 @@ class FrankaBackend(Backend):
                 _log.error("%s", errors[0])
                 raise errors[0]
 
+    @property
+    def fault(self) -> str | None:
+        with self._ready:
+            return None if self._fault is None else str(self._fault)
+
     def recover(self) -> None:
         """Automatic error recovery on both arms; reconnects an arm whose connection was lost."""
         self.require_connected()
