@@ -133,7 +133,7 @@ def test_a_robot_error_offers_the_arms_recovery_and_it_clears_the_error(
     qtbot, tmp_path, monkeypatch
 ):
     from dresscapture.errors import BackendError
-    from dresscapture.robots.base import Mode
+    from dresscapture.robots.base import Gripper, Mode
     from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
     from ui import backends
 
@@ -153,6 +153,13 @@ def test_a_robot_error_offers_the_arms_recovery_and_it_clears_the_error(
     qtbot.waitUntil(lambda: window.backend is not None, timeout=30_000)
     backend = window.backend
     assert not window.status.recover.isVisible()  # no error, nothing to recover
+    assert not window.status.release.isVisible()
+    for arm in (0, 1):
+        backend.gripper(arm, Gripper.GRASP)  # the hands hold the garment
+    qtbot.waitUntil(
+        lambda: max(arm.gripper_width for arm in backend.read_state().arms) < 0.02,
+        timeout=10_000,
+    )
     backend.set_mode(Mode.GUIDING)
     with pytest.raises(BackendError, match="reflex"):
         for _ in range(100):
@@ -163,6 +170,14 @@ def test_a_robot_error_offers_the_arms_recovery_and_it_clears_the_error(
     assert "A robot error stopped the arms" in window.errors.message
     with pytest.raises(BackendError, match="refuse new commands until recovered"):
         backend.set_mode(Mode.GUIDING)
+    # Freeing the person: the hands open while the arms are faulted.
+    assert window.status.release.isVisible()
+    window.status.release.click()
+    qtbot.waitUntil(
+        lambda: min(arm.gripper_width for arm in backend.read_state().arms) > 0.075,
+        timeout=10_000,
+    )
+    assert backend.fault is not None  # opening the hands recovers nothing
     window.status.recover.click()
     qtbot.waitUntil(lambda: not window.status.recover.isVisible(), timeout=10_000)
     assert backend.fault is None

@@ -19,7 +19,7 @@ from pathlib import Path
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from dresscapture.errors import SessionError
-from dresscapture.robots.base import Backend
+from dresscapture.robots.base import Backend, release_garment
 from dresscapture.session.live import CaptureStatus
 from dresscapture.session.live_server import DEFAULT_PORT, LiveServer, LiveServerError
 from dresscapture.session.store import SessionStore
@@ -111,6 +111,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self._recovering: Task | None = None
         self._fault_shown: str | None = None
         self.status.recover_requested.connect(self.recover_arms)
+        self._releasing: Task | None = None
+        self.status.release_requested.connect(self.open_hands)
         self._fault_timer = QtCore.QTimer(self)
         self._fault_timer.setInterval(FAULT_POLL_MS)
         self._fault_timer.timeout.connect(self._show_fault)
@@ -323,6 +325,33 @@ class MainWindow(QtWidgets.QMainWindow):
         self._show_fault()
         self.statusBar().showMessage("recovering the arms…")
         task.start()
+
+    def open_hands(self) -> None:
+        """Open every hand off the GUI thread (``release_garment``), faulted arms or not."""
+        backend = self.backend
+        if backend is None or self._releasing is not None:
+            return
+
+        def work(report: Report, cancel: threading.Event) -> None:
+            report(0.0, "opening the hands")
+            release_garment(backend)
+
+        task = Task("open hands", work, self)
+        task.done.connect(lambda _: self._on_hands_opened(None))
+        task.failed.connect(self._on_hands_opened)
+        self._releasing = task
+        self.status.release.setEnabled(False)
+        self.statusBar().showMessage("opening the hands…")
+        task.start()
+
+    def _on_hands_opened(self, failure: str | None) -> None:
+        self._releasing = None
+        self.status.release.setEnabled(True)
+        if failure is None:
+            self.statusBar().showMessage("the hands are open", 10_000)
+        else:
+            self.statusBar().clearMessage()
+            self.errors.show_error(f"Opening the hands: {failure}")
 
     def _on_recovered(self, _: object) -> None:
         self._recovering = None

@@ -37,6 +37,7 @@ class BackendStatusBar(QtWidgets.QStatusBar):
     backend_requested = QtCore.Signal(str)  # "sim", "real" or "synthetic"
     live_toggled = QtCore.Signal(bool)  # the operator switched the Foxglove live view
     recover_requested = QtCore.Signal()  # the operator asked for the arms' error recovery
+    release_requested = QtCore.Signal()  # the operator asked every hand to open
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
@@ -71,6 +72,14 @@ class BackendStatusBar(QtWidgets.QStatusBar):
         self.live.clicked.connect(lambda checked: self.live_toggled.emit(bool(checked)))
         self.addPermanentWidget(self.live)
         self.show_live(None)
+        self.release = QtWidgets.QPushButton("Open hands")
+        self.release.setObjectName("openHands")
+        self.release.setToolTip(
+            "open every hand now, to free the garment from them (the first step of releasing "
+            "the person): the hands open while the arms are faulted"
+        )
+        self.release.clicked.connect(self.release_requested)
+        self.addPermanentWidget(self.release)
         self.recover = QtWidgets.QPushButton("Recover arms")
         self.recover.setObjectName("recoverArms")
         self.recover.setStyleSheet("QPushButton { color: #b00020; font-weight: bold; }")
@@ -94,6 +103,7 @@ class BackendStatusBar(QtWidgets.QStatusBar):
     def show_fault(self, message: str | None, *, recovering: bool = False) -> None:
         """A robot error stopped the arms (``message``; None: none): offer their recovery,
         greyed out while it runs (``recovering``)."""
+        self.release.setVisible(message is not None)
         self.recover.setVisible(message is not None)
         self.recover.setEnabled(message is not None and not recovering)
         self.recover.setText("Recovering…" if recovering else "Recover arms")

@@ -236,9 +236,9 @@ def _real(
     return backend, trial, procedure
 
 
-def _prepare_real(backend: Backend, prompts: Prompts, config_arms: tuple[bool, ...]) -> None:
+def _prepare_real(backend: Backend, prompts: Prompts) -> None:
     """The garment into the hands that the robot file gives a gripper, then guiding mode."""
-    hands = tuple(arm for arm, has_hand in enumerate(config_arms) if has_hand)
+    hands = backend.hands
     if hands:
         labels = " and ".join(arm_label(arm) for arm in hands)
         prompts.ask(backend, "garment", f"put the garment's edge between the fingers of {labels}")
@@ -318,10 +318,7 @@ def _record_trial(
         if args.backend == "synthetic":  # the twin's expert grasps the garment itself
             grasp_garment(backend)  # refuses to go on when a hand closed on nothing
         elif args.backend == "real":
-            from dresscapture.robots.franka import FrankaBackend
-
-            assert isinstance(backend, FrankaBackend)  # what _real opened
-            _prepare_real(backend, prompts, tuple(a.gripper for a in backend.config.arms))
+            _prepare_real(backend, prompts)
         backend.set_mode(Mode.GUIDING)
         recorder = Recorder(backend, store, trial=trial, live=live)
         # The trial out of the total, seconds recorded (of --duration when given), and the

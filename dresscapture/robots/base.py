@@ -383,6 +383,11 @@ class Backend(ABC):
         """Clear a robot error (e.g. after a reflex) so motion can resume; no-op by default."""
 
     @property
+    def hands(self) -> tuple[int, ...]:
+        """The arms with a hand (every arm unless the backend is told otherwise)."""
+        return tuple(range(len(self.info.arms)))
+
+    @property
     def fault(self) -> str | None:
         """The robot error that stopped the arms and that :meth:`recover` clears (the arms
         refuse motion commands until then), or None. Never raises: safe to poll."""
@@ -425,6 +430,26 @@ class Backend(ABC):
                 if exc is None:
                     raise
                 _log.exception("close() failed while leaving after an error")
+
+
+def release_garment(backend: Backend) -> None:
+    """Open every hand (:attr:`Backend.hands`), each whatever another's did: what the operator
+    does first to free the person after a fault — the real pair's hands open while its arms
+    are faulted. Raises :class:`BackendError` naming each hand that did not open, and why."""
+    failed = []
+    for arm in backend.hands:
+        try:
+            opened = backend.gripper(arm, Gripper.OPEN)
+        except BackendError as error:
+            failed.append(f"{arm_label(arm)}: {error}")
+            continue
+        if not opened:
+            failed.append(f"{arm_label(arm)}: the hand reported that it did not open")
+    if failed:
+        raise BackendError(
+            "not every hand opened (" + "; ".join(failed) + "); open it by hand as the release "
+            "procedure says (docs/real-arms.md)"
+        )
 
 
 def grasp_garment(backend: Backend, arms: tuple[int, ...] | None = None) -> None:

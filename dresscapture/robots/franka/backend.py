@@ -427,6 +427,10 @@ class FrankaBackend(Backend):
                 raise errors[0]
 
     @property
+    def hands(self) -> tuple[int, ...]:
+        return tuple(i for i, arm in enumerate(self.config.arms) if arm.gripper)
+
+    @property
     def fault(self) -> str | None:
         with self._ready:
             return None if self._fault is None else str(self._fault)
