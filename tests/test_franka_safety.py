@@ -645,6 +645,35 @@ def test_an_empty_grasp_fails_and_a_demonstration_does_not_start(recording_pair)
 
 @pytest.mark.franky_sim
 @pytest.mark.timeout(180)
+def test_a_grasped_garment_is_the_robots_payload_until_the_hand_opens(recording_pair):
+    from dresscapture.robots.base import Gripper
+
+    # franky-sim's fingers close on nothing: grasps count as held here (grasp_min_width 0).
+    shared = {"garment_load": 0.12, "grasp_min_width": 0.0}
+    with FrankaBackend(config(recording_pair.hosts, **shared)) as backend:
+        robot = backend._arms[0].robot  # the robot's own report of its payload
+
+        def payload() -> tuple[float, list[float]]:
+            state = robot.state
+            return float(state.m_load), [round(float(v), 4) for v in state.F_x_Cload]
+
+        assert payload() == (0.0, [0.0, 0.0, 0.0])
+        assert backend.gripper(0, Gripper.GRASP) is True  # idle: the load goes out at once
+        assert payload() == (pytest.approx(0.12), [0.0, 0.0, 0.1034])  # at the fingertips
+        assert backend._arms[1].robot.state.m_load == 0.0  # the other hand holds nothing
+        backend.set_mode(Mode.HOLD)
+        # Opened while the arm holds: libfranka takes no load command during a motion, so it
+        # goes out before the next mode's motion starts.
+        assert backend.gripper(0, Gripper.OPEN) is True
+        assert payload()[0] == pytest.approx(0.12)
+        backend.set_mode(Mode.GUIDING)
+        assert payload() == (0.0, [0.0, 0.0, 0.0])
+    with pytest.raises(BackendError, match="garment_load must be in 0..2.27 kg"):
+        config(recording_pair.hosts, garment_load=2.5)
+
+
+@pytest.mark.franky_sim
+@pytest.mark.timeout(180)
 def test_mode_changes_end_the_motions_with_franky_stop_motions(recording_pair):
     with FrankaBackend(config(recording_pair.hosts)) as backend:
         backend.set_mode(Mode.GUIDING)

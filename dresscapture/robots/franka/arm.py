@@ -122,6 +122,11 @@ class FrankaArm:
         """The franky stop motion that ended the last motion on a mode change ("" if none)."""
         self.collision: CollisionBehavior | None = None
         """The collision thresholds last set on the robot (None: not set since connect)."""
+        self.load = 0.0
+        """The payload mass last set on the robot (the held garment's share), kg."""
+        self.wanted_load = 0.0
+        """The payload the hand's last command calls for: ``garment_load`` after a grasp, 0
+        after it opened; set on the robot while the arm is idle (:meth:`apply_load`)."""
         self.in_motion = threading.Event()
         self.stop_requested = threading.Event()
         self._running = threading.Event()
@@ -429,6 +434,40 @@ class FrankaArm:
             ) from error
         self.collision = behavior
 
+    def apply_load(self) -> None:
+        """Tell the robot the payload the hand carries (:attr:`wanted_load`, at the fingertips:
+        the end-effector frame's origin) unless it knows it already.
+
+        A command like the collision thresholds (libfranka ``Robot::setLoad``), sent only with
+        the arm idle: after the grasp or the opening where no motion runs, else before the next
+        mode's motion starts.
+        """
+        mass = self.wanted_load
+        if mass == self.load:
+            return
+        frame = np.asarray(self.shared.end_effector.F_T_EE, dtype=np.float64)
+        center = frame[:3, 3].tolist() if mass > 0 else [0.0, 0.0, 0.0]
+        try:
+            self.robot.set_load(mass, center, [0.0] * 9)  # a point mass
+        except Exception as error:
+            raise BackendError(
+                f"arm {self.name!r} at {self.host} refused the garment's load of {mass:.3f} kg: "
+                f"{error}. Check garment_load in the robot file; if the arm was moving, stop it "
+                "and retry"
+            ) from error
+        self.load = mass
+
+    def _load_after_grip(self, holds: bool) -> None:
+        """The payload after the hand grasped (``holds``) or opened: set now where no motion
+        runs, else before the next mode (:meth:`apply_load`)."""
+        self.wanted_load = self.shared.garment_load if holds else 0.0
+        if self.commanded:
+            return
+        try:
+            self.apply_load()
+        except BackendError as error:
+            _log.warning("%s; it is set again before the next motion", error)
+
     def hold_motion(self) -> Any:
         """Hold the current end-effector pose under the robot's Cartesian impedance."""
         if self.latest is None:
@@ -556,8 +595,12 @@ class FrankaArm:
                         shared.grasp_min_width * 1000,
                     )
                     return False
+                if done:
+                    self._load_after_grip(True)
                 return done
-            return bool(self.hand.move(self.max_width, shared.gripper_speed))
+            opened = bool(self.hand.move(self.max_width, shared.gripper_speed))
+            self._load_after_grip(False)
+            return opened
         except Exception as error:
             raise BackendError(
                 f"hand of arm {self.name!r} at {self.host}: the robot said: {error}. Check that "

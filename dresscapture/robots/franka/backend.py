@@ -322,6 +322,7 @@ class FrankaBackend(Backend):
         for arm in self._arms:
             # Set while the arm is idle, before the mode's motion starts.
             arm.apply_collision(collision.guiding if mode is Mode.GUIDING else collision.hold)
+            arm.apply_load()
             if mode is Mode.GUIDING and arm.config.guiding == "zero-torque":
                 arm.start(arm.zero_torque_motion(self._kin.lower, self._kin.upper))
             # "robot" guiding: no FCI motion; the operator guides with the flange buttons.

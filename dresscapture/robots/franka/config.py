@@ -26,6 +26,9 @@ FloatArray = NDArray[np.float64]
 
 Guiding = Literal["zero-torque", "robot"]
 
+#: The FR3's rated payload, kg, end effector included (Franka Research 3 datasheet, "Payload").
+FR3_PAYLOAD = 3.0
+
 
 @dataclass(frozen=True)
 class FrankaArmConfig:
@@ -115,6 +118,13 @@ class FrankaConfig:
     prints the gripper width)."""
     gripper_speed: float = 0.05
     """Finger speed, m/s."""
+    garment_load: float = 0.0
+    """The mass each hand carries once it grasped the garment, kg: half the garment's weighed
+    mass when both hands hold it. Set on the robot as its payload (libfranka ``setLoad``) at the
+    fingertips while the hand holds it, 0 again once it opens, so gravity compensation and the
+    contact estimate include it: above the 0.05 kg mass tolerance of the end-effector check
+    (:mod:`~dresscapture.robots.franka.end_effector`), an unmodelled load would make a
+    zero-torque arm sink and read as a contact force. 0: no load is set."""
     collision: CollisionThresholds = field(default_factory=CollisionThresholds)
     """Collision thresholds of the reflexes per mode (hold, replay, guiding), set before each
     mode's motion starts (:mod:`~dresscapture.robots.franka.collision`)."""
@@ -171,6 +181,13 @@ class FrankaConfig:
         if not (0 <= self.grasp_min_width < 0.08):
             raise BackendError(
                 f"grasp_min_width must be within the hand's 0..0.08 m, got {self.grasp_min_width}"
+            )
+        payload = FR3_PAYLOAD - self.end_effector.mass
+        if not (np.isfinite(self.garment_load) and 0 <= self.garment_load <= payload):
+            raise BackendError(
+                f"garment_load must be in 0..{payload:.2f} kg (the FR3's {FR3_PAYLOAD:.0f} kg "
+                f"payload less the end effector's {self.end_effector.mass:.2f} kg), got "
+                f"{self.garment_load}"
             )
         if not (0 <= self.grasp_width <= 0.08):
             raise BackendError(

@@ -106,6 +106,7 @@ def template(hosts: tuple[str, str] = ("172.16.0.2", "172.16.1.2")) -> dict[str,
         "calibration": "calibration.json",
         "realtime": True,
         "tool_offset": [0.0, 0.0, 0.0],
+        "garment_load": 0.0,
         "collision": CollisionThresholds().as_dict(),
         "end_effector": EndEffector().as_dict(),
     }
