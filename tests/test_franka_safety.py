@@ -668,7 +668,7 @@ def test_a_grasped_garment_is_the_robots_payload_until_the_hand_opens(recording_
         assert payload()[0] == pytest.approx(0.12)
         backend.set_mode(Mode.GUIDING)
         assert payload() == (0.0, [0.0, 0.0, 0.0])
-    with pytest.raises(BackendError, match="garment_load must be in 0..2.27 kg"):
+    with pytest.raises(BackendError, match=r"garment_load must be in 0\.\.2\.27 kg"):
         config(recording_pair.hosts, garment_load=2.5)
 
 
