@@ -174,6 +174,7 @@ class OperatorScript:
 
     def until_done(self, backend, text: str, done) -> None:
         self.steps.append("demonstration")
+        self.modes = backend.arm_modes  # what the arms do while the operator demonstrates
         until = backend.read_state().time + self.seconds
         while backend.read_state().time < until and not done(0.05):
             pass
@@ -215,9 +216,11 @@ def test_record_on_the_real_pair_takes_the_keypoints_and_the_guided_demonstratio
     for arm in document["arms"]:
         arm["gripper"] = False
     robots.write_text(json.dumps(document, indent=2))
+    # The operator demonstrates with arm 1 alone: arm 2 holds its pose meanwhile.
     script = OperatorScript(targets, seconds=3.0)
-    assert record.run(build_parser().parse_args(argv), prompts=script) == 0
-    assert script.steps == ["wrist", "elbow", "shoulder", "demonstration"]
+    assert record.run(build_parser().parse_args([*argv, "--guide", "1"]), prompts=script) == 0
+    assert script.steps == ["wrist", "elbow", "shoulder", "hold", "demonstration"]
+    assert script.modes == (Mode.GUIDING, Mode.HOLD)
     (path,) = store.glob("**/*.mcap")
     session = read_session(path)
     assert (
@@ -239,4 +242,6 @@ def test_record_on_the_real_pair_takes_the_keypoints_and_the_guided_demonstratio
     # The demonstration is marked from its prompt to the operator's Enter: the 3 s of robot time.
     start, end = session.demonstration_span()
     assert session.event_times(EventKind.DEMONSTRATION_START) == [start]
+    (began,) = [e for e in session.events if e.kind == EventKind.DEMONSTRATION_START.value]
+    assert began.message == "operator guides arm 1 (arm 2 holds its pose)"
     assert 3.0 <= end - start < 3.5

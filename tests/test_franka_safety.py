@@ -696,6 +696,33 @@ def test_mode_changes_end_the_motions_with_franky_stop_motions(recording_pair):
 
 @pytest.mark.franky_sim
 @pytest.mark.timeout(180)
+def test_one_arm_is_guided_while_the_other_holds_and_each_gets_its_modes_thresholds(
+    recording_pair,
+):
+    hosts = recording_pair.hosts
+    thresholds = CollisionThresholds()
+    with FrankaBackend(config(hosts)) as backend:
+        left, right = backend._arms
+        backend.set_mode(Mode.HOLD)
+        wait_still(backend, 1)
+        since = len(recording_pair.collision_commands())
+        backend.set_mode(Mode.GUIDING, arms=[0])  # the operator demonstrates with arm 1 alone
+        assert backend.arm_modes == (Mode.GUIDING, Mode.HOLD) and backend.mode is Mode.MIXED
+        assert left.last_stop_motion == "CartesianStopMotion" and left.torque_motion
+        assert right.holding and right.in_motion.is_set() and right.last_stop_motion == ""
+        assert sent(recording_pair, since) == [(hosts[0], thresholds.guiding)]
+        held = wait_still(backend, 1)
+        wait_robot_time(backend, 0.5)
+        assert np.linalg.norm(backend.read_state().arms[1].ee_position - held) < 0.001
+        since = len(recording_pair.collision_commands())
+        backend.set_mode(Mode.HOLD, arms=[0])  # arm 1 is put down; arm 2 held throughout
+        assert left.last_stop_motion == "TorqueStopMotion" and left.holding
+        assert sent(recording_pair, since) == [(hosts[0], thresholds.hold)]
+        assert backend.mode is Mode.HOLD
+
+
+@pytest.mark.franky_sim
+@pytest.mark.timeout(180)
 def test_an_arm_reporting_another_end_effector_or_stroke_is_refused(recording_pair):
     """franky-sim reports the Franka Hand's published load and frame (its ``RobotParameters``)
     and an 80 mm stroke, 78.4 mm once homed: the default connects, a robot file expecting

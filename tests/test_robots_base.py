@@ -49,7 +49,7 @@ class _Recorder(Backend):
 
     info = BackendInfo(kind="synthetic", control_rate_hz=1000.0, arms=(), library="none")
     connected = property(lambda self: self._connected)
-    mode = property(lambda self: Mode.IDLE)
+    arm_modes = property(lambda self: (Mode.IDLE, Mode.IDLE))
 
     def connect(self):
         self._connected = True
@@ -70,7 +70,7 @@ class _Recorder(Backend):
     def drain(self, timeout=0.1):
         return []
 
-    def set_mode(self, mode):
+    def set_mode(self, mode, arms=None):
         pass
 
     def follow(self, path):

@@ -190,3 +190,19 @@ def test_starting_grasped_holds_the_armscye_and_the_expert_can_pull_at_once():
         robot.run_for(0.5)
         assert robot.garment_state().held == (True, True)
         assert not robot.garment_state().fell_off
+
+
+def test_the_twin_guides_one_arm_while_the_other_holds_its_pose():
+    with SimBackend(_free()) as robot:
+        robot.set_mode(Mode.HOLD)
+        robot.set_mode(Mode.GUIDING, arms=[1])
+        assert robot.arm_modes == (Mode.HOLD, Mode.GUIDING) and robot.mode is Mode.MIXED
+        start = robot.read_state()
+        with pytest.raises(BackendError, match="arm 1 in GUIDING mode"):
+            robot.guide({0: start.arms[0].ee_position})
+        target = start.arms[1].ee_position + np.array([0.0, -0.03, 0.04])
+        robot.guide({1: target})
+        states = _advance(robot, 1.5)
+        assert np.linalg.norm(states[-1].arms[1].ee_position - target) < 0.003
+        held = np.linalg.norm(states[-1].arms[0].ee_position - start.arms[0].ee_position)
+        assert held < 0.002

@@ -191,3 +191,28 @@ def test_dresser_touches_each_keypoint_then_dresses_and_finishes():
     ):
         np.testing.assert_allclose(touched[name], point, atol=1e-3)
     assert any(demonstrating) and not demonstrating[0]
+
+
+def test_one_arm_is_guided_while_the_other_holds_its_pose():
+    with SyntheticBackend() as robot:
+        robot.set_mode(Mode.HOLD)
+        robot.set_mode(Mode.GUIDING, arms=[0])
+        assert robot.arm_modes == (Mode.GUIDING, Mode.HOLD) and robot.mode is Mode.MIXED
+        here = robot.read_state()
+        with pytest.raises(BackendError, match="arm 2 in GUIDING mode"):
+            robot.guide({1: here.arms[1].ee_position + 0.05})
+        robot.guide({0: here.arms[0].ee_position + np.array([0.05, 0.0, 0.0])})
+        states = _drain_for(robot, 0.5)
+        moved = [
+            np.linalg.norm(states[-1].arms[a].ee_position - here.arms[a].ee_position)
+            for a in (0, 1)
+        ]
+        assert moved[0] > 0.04 and moved[1] == 0.0
+        robot.set_mode(Mode.GUIDING, arms=(1,))  # now both guide
+        assert robot.mode is Mode.GUIDING
+        for arms in ([], [0, 0], [2]):
+            with pytest.raises(BackendError, match="distinct arm indices"):
+                robot.set_mode(Mode.HOLD, arms=arms)
+        for mode in (Mode.FOLLOW, Mode.MIXED):
+            with pytest.raises(BackendError, match="cannot be set"):
+                robot.set_mode(mode)

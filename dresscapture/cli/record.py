@@ -105,6 +105,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="{1,2}",
         help="real: the arm whose tool tip touches the person's keypoints (default 1)",
     )
+    parser.add_argument(
+        "--guide",
+        type=arm_number,
+        metavar="{1,2}",
+        help="real: demonstrate with this arm alone; the other holds its pose (where the "
+        "operator puts it after the keypoints) through the demonstration (default: both arms)",
+    )
     add_robot_file_argument(parser)
     parser.add_argument("--operator", default="", help="who recorded")
     parser.add_argument("--subject", default="", help="pseudonymous subject id")
@@ -224,8 +231,17 @@ def _real(
 
         if recorder.ended:
             return ""
-        recorder.mark(EventKind.DEMONSTRATION_START, "operator guides both arms")
-        prompts.until_done(backend, "demonstrate the dressing with both arms", done)
+        guided = "both arms"
+        if args.guide is not None:
+            other = 1 - args.guide
+            prompts.ask(
+                backend, "hold", f"put {arm_label(other)} where it holds the garment; it then "
+                "holds its pose through the demonstration",
+            )  # fmt: skip
+            backend.set_mode(Mode.HOLD, arms=[other])
+            guided = f"{arm_label(args.guide)} ({arm_label(other)} holds its pose)"
+        recorder.mark(EventKind.DEMONSTRATION_START, f"operator guides {guided}")
+        prompts.until_done(backend, f"demonstrate the dressing with {guided}", done)
         if recorder.ended:  # a fault or a lost arm ended it: the recording's end says which
             return ""
         recorder.mark(EventKind.DEMONSTRATION_END, "")
@@ -405,6 +421,11 @@ def _record_all(args: argparse.Namespace, live: LiveServer | None, prompts: Prom
         args.trials = len(args.psi)
     if args.duration is not None and not args.duration > 0:
         raise BackendError(f"--duration must be positive, got {args.duration}")
+    if args.guide is not None and args.backend != "real":
+        raise BackendError(
+            "--guide chooses the arm the operator demonstrates with; use it with --backend real "
+            "(the twin's expert and the synthetic dresser move both arms)"
+        )
     store = SessionStore(resolve_store(args.store))
     for k in range(args.trials):
         result = _record_trial(args, store, args.seed + k, k + 1, live, prompts)

@@ -30,7 +30,7 @@ from __future__ import annotations
 import enum
 import logging
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Literal, Protocol, Self
@@ -62,6 +62,9 @@ class Mode(enum.Enum):
     """Hold the current pose under impedance control."""
     FOLLOW = "follow"
     """Executing a :class:`TimedPath` started by :meth:`Backend.follow`."""
+    MIXED = "mixed"
+    """The arms are in different modes (:attr:`Backend.arm_modes`), none following a path: one
+    guided while the other holds, say. Only reported by :attr:`Backend.mode`, never set."""
 
 
 class Gripper(enum.Enum):
@@ -144,6 +147,23 @@ class GarmentState:
     fell_off: bool
     held: tuple[bool, ...]
     strain: FloatArray = field(default_factory=lambda: np.zeros(0))
+
+
+def mode_request(mode: Mode, arms: Iterable[int] | None) -> tuple[int, ...]:
+    """The arms a :meth:`Backend.set_mode` call names (every arm for None), checked: a mode
+    that can be set, arm indices that exist, none twice."""
+    if mode in (Mode.FOLLOW, Mode.MIXED):
+        raise BackendError(
+            f"{mode.value.upper()} cannot be set: FOLLOW is entered by follow(path), MIXED is "
+            "what arms in different modes report"
+        )
+    chosen = tuple(range(N_ARMS)) if arms is None else tuple(int(a) for a in arms)
+    if not chosen or len(set(chosen)) != len(chosen) or any(a not in range(N_ARMS) for a in chosen):
+        raise BackendError(
+            f"set_mode needs distinct arm indices in 0..{N_ARMS - 1} (arm 1 is 0), got "
+            f"{list(chosen)}"
+        )
+    return chosen
 
 
 def arm_label(index: int) -> str:
@@ -284,8 +304,17 @@ class Backend(ABC):
 
     @property
     @abstractmethod
+    def arm_modes(self) -> tuple[Mode, ...]:
+        """Each arm's mode, in arm order."""
+
+    @property
     def mode(self) -> Mode:
-        """The current mode."""
+        """``FOLLOW`` while a path runs on any arm; else the arms' mode where they agree, else
+        :attr:`Mode.MIXED`."""
+        modes = set(self.arm_modes)
+        if Mode.FOLLOW in modes:
+            return Mode.FOLLOW
+        return modes.pop() if len(modes) == 1 else Mode.MIXED
 
     @property
     def tool_offset(self) -> FloatArray:
@@ -337,8 +366,10 @@ class Backend(ABC):
         """
 
     @abstractmethod
-    def set_mode(self, mode: Mode) -> None:
-        """Switch to ``GUIDING``, ``HOLD`` or ``IDLE`` (``FOLLOW`` is entered by :meth:`follow`)."""
+    def set_mode(self, mode: Mode, arms: Iterable[int] | None = None) -> None:
+        """Switch ``arms`` (every arm by default) to ``GUIDING``, ``HOLD`` or ``IDLE``; the
+        others keep theirs, so one arm can be guided while the other holds its pose (``FOLLOW``
+        is entered by :meth:`follow`). Check the arguments with :func:`mode_request`."""
 
     @abstractmethod
     def follow(self, path: TimedPath) -> None:

@@ -27,7 +27,7 @@ import collections
 import logging
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import TypeVar
 
@@ -48,6 +48,7 @@ from dresscapture.robots.base import (
     RobotState,
     TimedPath,
     arm_label,
+    mode_request,
 )
 from dresscapture.sim.control import ImpedanceGains
 from dresscapture.sim.garment import GarmentSpec
@@ -166,7 +167,7 @@ class SimBackend(Backend):
         self._running = False
         self._error: BaseException | None = None
         self._error_reported = False
-        self._mode = Mode.IDLE
+        self._modes = [Mode.IDLE] * N_ARMS
         # Free-running: the physics may step up to this cycle count (granted by drain()), or
         # while a blocking call waits for ``_waiter()`` to return something.
         self._granted = 0
@@ -211,8 +212,8 @@ class SimBackend(Backend):
         return self._running
 
     @property
-    def mode(self) -> Mode:
-        return self._mode
+    def arm_modes(self) -> tuple[Mode, ...]:
+        return tuple(self._modes)
 
     @property
     def scene(self) -> Scene:
@@ -230,7 +231,7 @@ class SimBackend(Backend):
             twin.hold_joints(arm)
         self._twin = twin
         self._latest = twin.robot_state()
-        self._mode = Mode.IDLE
+        self._modes = [Mode.IDLE] * N_ARMS
         self._error = None
         self._running = True
         self._thread = threading.Thread(target=self._physics, name="sim-physics", daemon=True)
@@ -282,8 +283,10 @@ class SimBackend(Backend):
                         raise BackendError(
                             "the simulation diverged (non-finite state); reconnect the twin"
                         )
-                    if self._mode is Mode.FOLLOW and not twin.path_active:
-                        self._mode = Mode.HOLD
+                    if not twin.path_active:
+                        for arm, mode in enumerate(self._modes):
+                            if mode is Mode.FOLLOW:
+                                self._modes[arm] = Mode.HOLD
                     self._buffer.append(state)
                     self._latest = state
                     if self._waiter is not None and (result := self._waiter()) is not None:
@@ -350,19 +353,25 @@ class SimBackend(Backend):
             raise BackendError(f"the twin stopped: {self._error}") from self._error
 
     # -- protocol: motion --------------------------------------------------------------------
-    def set_mode(self, mode: Mode) -> None:
+    def set_mode(self, mode: Mode, arms: Iterable[int] | None = None) -> None:
+        chosen = mode_request(mode, arms)
         twin = self._twin_or_raise()
-        if mode is Mode.FOLLOW:
-            raise BackendError("FOLLOW is entered by follow(path), not by set_mode()")
         with self._lock, self._command_lock:
-            self._pending_targets.clear()
-            twin.cancel_path()
-            for arm in range(N_ARMS):
+            for arm in chosen:
+                self._pending_targets.pop(arm, None)
+            if twin.path_active and any(self._modes[arm] is Mode.FOLLOW for arm in chosen):
+                # The twin follows one path for every arm it moves: a path arm left out holds.
+                twin.cancel_path()
+                for arm, current in enumerate(self._modes):
+                    if current is Mode.FOLLOW and arm not in chosen:
+                        twin.hold_pose(arm)
+                        self._modes[arm] = Mode.HOLD
+            for arm in chosen:
                 if mode is Mode.IDLE:
                     twin.hold_joints(arm)
                 else:
                     twin.hold_pose(arm)
-            self._mode = mode
+                self._modes[arm] = mode
 
     def guide(self, targets: Mapping[int, ArrayLike]) -> None:
         self._twin_or_raise()
@@ -379,11 +388,12 @@ class SimBackend(Backend):
         # Targets wait in a slot the physics thread applies before its next step, so guiding
         # never waits for a step to finish.
         with self._command_lock:
-            if self._mode is not Mode.GUIDING:
-                raise BackendError(
-                    f"guide() needs GUIDING mode (the twin is in {self._mode.value}); "
-                    "call set_mode(Mode.GUIDING) first"
-                )
+            for arm in checked:
+                if self._modes[arm] is not Mode.GUIDING:
+                    raise BackendError(
+                        f"guide() needs {arm_label(arm)} in GUIDING mode (it is in "
+                        f"{self._modes[arm].value}); call set_mode(Mode.GUIDING) first"
+                    )
             self._pending_targets.update(checked)
 
     def follow(self, path: TimedPath) -> None:
@@ -401,7 +411,9 @@ class SimBackend(Backend):
             with self._command_lock:
                 self._pending_targets.clear()
                 twin.start_path(path)
-                self._mode = Mode.FOLLOW
+                for arm in path.arms:
+                    self._pending_targets.pop(arm, None)
+                    self._modes[arm] = Mode.FOLLOW
 
     def motion_finished(self) -> bool:
         twin = self._twin_or_raise()
@@ -416,7 +428,7 @@ class SimBackend(Backend):
             self._twin.cancel_path()
             for arm in range(N_ARMS):
                 self._twin.hold_pose(arm)
-            self._mode = Mode.HOLD
+            self._modes = [Mode.HOLD] * N_ARMS
 
     def gripper(self, arm: int, command: Gripper) -> bool:
         twin = self._twin_or_raise()

@@ -24,7 +24,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +44,7 @@ from dresscapture.robots.base import (
     RobotState,
     TimedPath,
     arm_label,
+    mode_request,
 )
 
 #: Gripper widths, m, and finger speed, m/s.
@@ -101,7 +102,7 @@ class SyntheticBackend(Backend):
         self.config = config or SyntheticConfig()
         self._lock = threading.Lock()
         self._connected = False
-        self._mode = Mode.IDLE
+        self._modes = [Mode.IDLE] * N_ARMS
         self._origin_ns = 0
         self._rng = np.random.default_rng(self.config.seed)
         self._home = np.asarray(self.config.home, dtype=np.float64)
@@ -148,8 +149,8 @@ class SyntheticBackend(Backend):
         return self._connected
 
     @property
-    def mode(self) -> Mode:
-        return self._mode
+    def arm_modes(self) -> tuple[Mode, ...]:
+        return tuple(self._modes)
 
     def connect(self) -> None:
         with self._lock:
@@ -157,7 +158,7 @@ class SyntheticBackend(Backend):
                 return
             self._reset_motion()
             self._origin_ns = time.monotonic_ns()
-            self._mode = Mode.IDLE
+            self._modes = [Mode.IDLE] * N_ARMS
             self._connected = True
             self._advance()
 
@@ -219,12 +220,12 @@ class SyntheticBackend(Backend):
         """End-effector positions of one arm at ``times``, shape (n, 3)."""
         start = self._position[arm]
         path = self._path
-        if self._mode is Mode.FOLLOW and path is not None and arm in path.arms:
+        if self._modes[arm] is Mode.FOLLOW and path is not None and arm in path.arms:
             local = np.clip(times - self._path_start, 0.0, path.duration)
             points = path.positions_of(arm)
             return np.stack([np.interp(local, path.times, points[:, k]) for k in range(3)], 1)
         target = self._targets.get(arm)
-        if self._mode is not Mode.GUIDING or target is None:
+        if self._modes[arm] is not Mode.GUIDING or target is None:
             return np.tile(start, (times.size, 1))
         offset = target - start
         distance = float(np.linalg.norm(offset))
@@ -256,7 +257,7 @@ class SyntheticBackend(Backend):
                 fail_after = self.config.fail_after
                 if fail_after is not None and not self._fault_fired and self._now() >= fail_after:
                     self._fault_fired = True
-                    self._mode = Mode.IDLE
+                    self._modes = [Mode.IDLE] * N_ARMS
                     self._targets.clear()
                     self._path = None
                     self._buffer.clear()
@@ -287,15 +288,16 @@ class SyntheticBackend(Backend):
         if self._fault is not None:
             raise BackendError(f"{self._fault} (the arms refuse new commands until recovered)")
 
-    def set_mode(self, mode: Mode) -> None:
+    def set_mode(self, mode: Mode, arms: Iterable[int] | None = None) -> None:
+        chosen = mode_request(mode, arms)
         self._check_usable()
-        if mode is Mode.FOLLOW:
-            raise BackendError("FOLLOW is entered by follow(path), not by set_mode()")
         with self._lock:
             self._advance()
-            self._mode = mode
-            self._targets.clear()
-            self._path = None
+            for arm in chosen:
+                self._modes[arm] = mode
+                self._targets.pop(arm, None)
+            if Mode.FOLLOW not in self._modes:
+                self._path = None
 
     def guide(self, targets: Mapping[int, ArrayLike]) -> None:
         self.require_connected()
@@ -306,11 +308,12 @@ class SyntheticBackend(Backend):
                 raise BackendError(f"guide target for {arm_label(arm)} must be a finite (3,) point")
             checked[arm] = point
         with self._lock:
-            if self._mode is not Mode.GUIDING:
-                raise BackendError(
-                    f"guide() needs GUIDING mode (the arms are in {self._mode.value}); "
-                    "call set_mode(Mode.GUIDING) first"
-                )
+            for arm in checked:
+                if self._modes[arm] is not Mode.GUIDING:
+                    raise BackendError(
+                        f"guide() needs {arm_label(arm)} in GUIDING mode (it is in "
+                        f"{self._modes[arm].value}); call set_mode(Mode.GUIDING) first"
+                    )
             self._advance()
             self._targets.update(checked)
 
@@ -327,7 +330,9 @@ class SyntheticBackend(Backend):
                     )
             self._path = path
             self._path_start = self._next_seq / self.config.control_rate_hz
-            self._mode = Mode.FOLLOW
+            for arm in path.arms:
+                self._modes[arm] = Mode.FOLLOW
+                self._targets.pop(arm, None)
 
     def motion_finished(self) -> bool:
         with self._lock:
@@ -335,8 +340,8 @@ class SyntheticBackend(Backend):
                 self._advance()
             path = self._path
             return (
-                self._mode is not Mode.FOLLOW
-                or path is None
+                path is None
+                or all(self._modes[arm] is not Mode.FOLLOW for arm in path.arms)
                 or self._now() >= self._path_start + path.duration
             )
 
@@ -346,7 +351,7 @@ class SyntheticBackend(Backend):
                 self._advance()
             self._targets.clear()
             self._path = None
-            self._mode = Mode.HOLD
+            self._modes = [Mode.HOLD] * N_ARMS
 
     def gripper(self, arm: int, command: Gripper) -> bool:
         self.require_connected()
@@ -360,4 +365,4 @@ class SyntheticBackend(Backend):
     def recover(self) -> None:
         with self._lock:
             self._fault = None
-            self._mode = Mode.IDLE
+            self._modes = [Mode.IDLE] * N_ARMS

@@ -24,12 +24,14 @@ import logging
 import sys
 import threading
 import time
+from collections.abc import Iterable
 
 import numpy as np
 
 from dresscapture.errors import BackendError
 from dresscapture.kinematics import ArmKinematics
 from dresscapture.robots.base import (
+    N_ARMS,
     ArmInfo,
     ArmState,
     Backend,
@@ -39,6 +41,7 @@ from dresscapture.robots.base import (
     Mode,
     RobotState,
     TimedPath,
+    mode_request,
 )
 from dresscapture.robots.franka import messages, motions
 from dresscapture.robots.franka.arm import STOP_TIMEOUT, FrankaArm
@@ -74,7 +77,7 @@ class FrankaBackend(Backend):
             for i, arm in enumerate(config.arms)
         ]
         self._connected = False
-        self._mode = Mode.IDLE
+        self._modes = [Mode.IDLE] * N_ARMS
         self._lock = threading.Lock()
         self._ready = threading.Condition(self._lock)
         self._buffer: collections.deque[RobotState] = collections.deque(maxlen=_BUFFER)
@@ -124,8 +127,8 @@ class FrankaBackend(Backend):
         return 0
 
     @property
-    def mode(self) -> Mode:
-        return self._mode
+    def arm_modes(self) -> tuple[Mode, ...]:
+        return tuple(self._modes)
 
     # -- connection ---------------------------------------------------------------------------
 
@@ -158,7 +161,7 @@ class FrankaBackend(Backend):
             raise_priority=raise_scheduling,
         )
         self._connected = True
-        self._mode = Mode.IDLE
+        self._modes = [Mode.IDLE] * N_ARMS
         _log.info("connected to %s", ", ".join(f"{a.name} ({a.host})" for a in self._arms))
 
     def close(self) -> None:
@@ -175,7 +178,7 @@ class FrankaBackend(Backend):
         if self.config.freeze_gc:
             gc.unfreeze()
         self._connected = False
-        self._mode = Mode.IDLE
+        self._modes = [Mode.IDLE] * N_ARMS
 
     # -- states -------------------------------------------------------------------------------
 
@@ -222,7 +225,7 @@ class FrankaBackend(Backend):
                     arm.halt()
                 except BackendError:
                     _log.exception("stopping arm %r after a fault on another arm failed", arm.name)
-        self._mode = Mode.IDLE
+        self._modes = [Mode.IDLE] * N_ARMS
 
     def _check_fresh(self) -> None:
         """Record a lost connection for an arm whose reader has waited on the robot for more
@@ -286,20 +289,24 @@ class FrankaBackend(Backend):
         if self._fault is not None:
             raise BackendError(f"{self._fault} (the arms refuse new commands until recovered)")
 
-    def _halt_all(self) -> tuple[list[float], list[float], list[BackendError]]:
-        """End every arm's motion ramped down with franky's stop motions, all started before
-        any is waited for; ``robot.stop()`` where one cannot end it (:meth:`FrankaArm.halt`).
+    def _halt_all(
+        self, arms: Iterable[int] | None = None
+    ) -> tuple[list[float], list[float], list[BackendError]]:
+        """End every arm's motion (of ``arms``, every arm by default) ramped down with franky's
+        stop motions, all started before any is waited for; ``robot.stop()`` where one cannot
+        end it (:meth:`FrankaArm.halt`).
 
         Returns when each arm's stop went out and when each was at rest (monotonic s), and the
         errors of the arms whose stop failed — every arm is tried whatever another's did."""
         sent, done, errors = [], [], []
         started = []
-        for arm in self._arms:
+        halted = self._arms if arms is None else [self._arms[i] for i in arms]
+        for arm in halted:
             arm.last_stop_motion = ""
             sent.append(time.monotonic())
             if arm.begin_stop_motion():
                 started.append(arm)
-        for arm in self._arms:
+        for arm in halted:
             try:
                 arm.finish_halt(arm in started)
             except BackendError as error:
@@ -307,19 +314,18 @@ class FrankaBackend(Backend):
             done.append(time.monotonic())
         return sent, done, errors
 
-    def _end_motions(self) -> None:
+    def _end_motions(self, arms: Iterable[int] | None = None) -> None:
         """:meth:`_halt_all` before a new mode or motion starts; raises the first arm's error."""
-        errors = self._halt_all()[2]
+        errors = self._halt_all(arms)[2]
         if errors:
             raise errors[0]
 
-    def set_mode(self, mode: Mode) -> None:
+    def set_mode(self, mode: Mode, arms: Iterable[int] | None = None) -> None:
+        chosen = mode_request(mode, arms)
         self._check_usable()
-        if mode is Mode.FOLLOW:
-            raise BackendError("FOLLOW is entered by follow(path), not by set_mode()")
-        self._end_motions()
+        self._end_motions(chosen)
         collision = self.config.collision
-        for arm in self._arms:
+        for arm in (self._arms[i] for i in chosen):
             # Set while the arm is idle, before the mode's motion starts.
             arm.apply_collision(collision.guiding if mode is Mode.GUIDING else collision.hold)
             arm.apply_load()
@@ -328,7 +334,7 @@ class FrankaBackend(Backend):
             # "robot" guiding: no FCI motion; the operator guides with the flange buttons.
             elif mode is Mode.HOLD:
                 arm.start_hold()
-        self._mode = mode
+            self._modes[arm.index] = mode
 
     def follow(self, path: TimedPath) -> None:
         self._check_usable()
@@ -347,8 +353,9 @@ class FrankaBackend(Backend):
         axis_limit = motions.per_axis(self.config.max_speed)
         factor = float(np.clip(peak * 1.05 / axis_limit, 1e-3, 1.0))
         limit = 0.98 * factor * axis_limit  # waypoint velocities: within every axis' limit
-        if self._mode is not Mode.HOLD:  # a hold is a Cartesian motion: follow takes over from it
-            self._end_motions()
+        # A hold is a Cartesian motion: follow takes over from it; other motions end first.
+        if moving := [i for i in path.arms if self._modes[i] is not Mode.HOLD]:
+            self._end_motions(moving)
         ready = []
         for row, index in enumerate(path.arms):
             arm = self._arms[index]
@@ -379,7 +386,8 @@ class FrankaBackend(Backend):
         self._follow_ends = {arm: path.positions[row, -1] for row, arm in enumerate(path.arms)}
         now = self._newest_state.seq if self._newest_state is not None else 0
         self._follow_end_seq = now + int(ms[-1]) + _SETTLE_CYCLES
-        self._mode = Mode.FOLLOW
+        for index in path.arms:
+            self._modes[index] = Mode.FOLLOW
 
     def motion_finished(self) -> bool:
         """True once the path's last waypoint is due and every arm is within :data:`_ARRIVED`
@@ -388,13 +396,14 @@ class FrankaBackend(Backend):
         Also True when a follow motion ended early (stopped, or the robot reported an error).
         An arm that never arrives is the replay's to judge (its guard, its robot-clock limit).
         """
-        if self._mode is not Mode.FOLLOW:
+        if not any(self._modes[i] is Mode.FOLLOW for i in self._follow_arms):
             return True
         self._check_fresh()
         if self._fault is not None:
             return True  # ended by the fault; drain() raises it
         if not all(self._arms[i].in_motion.is_set() for i in self._follow_arms):
-            self._mode = Mode.IDLE
+            for i in self._follow_arms:
+                self._modes[i] = Mode.IDLE
             return True
         newest = self._newest_state
         if newest is None or newest.seq < self._follow_end_seq:
@@ -403,7 +412,8 @@ class FrankaBackend(Backend):
             latest = self._arms[arm].latest
             if latest is None or np.linalg.norm(latest.ee_position - end) > _ARRIVED:
                 return False
-        self._mode = Mode.HOLD
+        for i in self._follow_arms:
+            self._modes[i] = Mode.HOLD
         return True
 
     def stop(self) -> None:
@@ -414,7 +424,7 @@ class FrankaBackend(Backend):
         # A halt waits for its stop motion, then for robot.stop()'s, each up to STOP_TIMEOUT.
         report, errors = self._stopper.stop_all(timeout=2 * STOP_TIMEOUT + 1.0)
         self.last_stop = report
-        self._mode = Mode.HOLD if not errors and self._fault is None else Mode.IDLE
+        self._modes = [Mode.HOLD if not errors and self._fault is None else Mode.IDLE] * N_ARMS
         if errors:
             # A stop the robot did not take (a lost connection found by the stop itself) is a
             # fault like any other: recorded, so the arms refuse commands until recovered.
@@ -452,7 +462,7 @@ class FrankaBackend(Backend):
                 f"automatic error recovery did not clear the errors of {', '.join(failed)}; "
                 "check the robot's Desk for the error, release the emergency stop, and retry"
             )
-        self._mode = Mode.IDLE
+        self._modes = [Mode.IDLE] * N_ARMS
 
     def gripper(self, arm: int, command: Gripper) -> bool:
         """Grasp or open arm ``arm``'s hand. After a fault the hands still OPEN — so that they
