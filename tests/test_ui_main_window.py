@@ -185,3 +185,28 @@ def test_a_robot_error_offers_the_arms_recovery_and_it_clears_the_error(
     assert backend.mode is Mode.GUIDING
     window.close()
     sys.setswitchinterval(before)
+
+
+def test_demonstrating_by_hand_one_arm_holds_while_the_other_is_guided(qtbot, window):
+    from dresscapture.robots.base import Mode
+
+    panel = window.record.panel
+    panel.set_available(expert=False, teleop_ok=False, by_hand=True)  # as for the real pair
+    panel.by_hand.setChecked(True)
+    assert not any(button.isEnabled() for button in panel.hold_buttons)  # only while recording
+    with qtbot.waitSignal(window.record.link.started, timeout=30_000):
+        panel.start_button.click()
+    backend = window.backend
+    assert backend.arm_modes == (Mode.GUIDING, Mode.GUIDING)
+    assert all(button.isEnabled() for button in panel.hold_buttons)
+    panel.hold_buttons[1].click()  # arm 2 holds; the operator demonstrates with arm 1
+    qtbot.waitUntil(lambda: backend.arm_modes == (Mode.GUIDING, Mode.HOLD), timeout=10_000)
+    qtbot.waitUntil(lambda: window.record._arm_mode_task is None, timeout=10_000)
+    panel.hold_buttons[1].click()  # guided again
+    qtbot.waitUntil(lambda: backend.arm_modes == (Mode.GUIDING, Mode.GUIDING), timeout=10_000)
+    qtbot.waitUntil(lambda: window.record._arm_mode_task is None, timeout=10_000)
+    with qtbot.waitSignal(window.record.link.ended, timeout=30_000) as ended:
+        panel.stop_button.click()
+    assert not any(button.isChecked() for button in panel.hold_buttons)
+    notes = [e.message for e in read_session(ended.args[0].path).events if e.kind == "note"]
+    assert notes == ["arm 2 holds its pose", "arm 2 is guided again"]

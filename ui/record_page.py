@@ -7,13 +7,14 @@ and which scripted expert drives it come from :mod:`ui.backends`, i.e. from the 
 
 from __future__ import annotations
 
+import threading
 from dataclasses import replace
 
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from dresscapture.capture import RecordingResult
-from dresscapture.robots.base import Backend, Driver
+from dresscapture.robots.base import Backend, Driver, Mode, arm_label
 from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.live import CaptureStatus
 from dresscapture.session.records import EndReason, EventKind, Garment, TrialInfo
@@ -25,7 +26,7 @@ from ui.live_plot import LivePlot
 from ui.record_panel import GARMENTS, KEYS, RecordPanel
 from ui.recording import Procedure, RecordingLink
 from ui.scene_view import SceneView
-from ui.tasks import describe_error
+from ui.tasks import Report, Task, describe_error
 from ui.teleop import Grippers, Teleop
 
 _TEXT_INPUTS = (QtWidgets.QLineEdit, QtWidgets.QPlainTextEdit, QtWidgets.QTextEdit,
@@ -63,6 +64,8 @@ class RecordPage(QtWidgets.QWidget):
         self.panel.stop_requested.connect(self.stop)
         self.panel.discard_requested.connect(self.discard)
         self.panel.rerecord_requested.connect(self.rerecord)
+        self.panel.hold_toggled.connect(self.set_arm_held)
+        self._arm_mode_task: Task | None = None
         self.panel.teleop.toggled.connect(
             lambda on: self.scene.set_hint(teleop_keys.HELP if on else "")
         )
@@ -205,6 +208,39 @@ class RecordPage(QtWidgets.QWidget):
         except Exception as error:
             self.failed.emit(f"Could not start recording: {describe_error(error)}")
         self._update_controls()
+
+    @QtCore.Slot(int, bool)
+    def set_arm_held(self, arm: int, held: bool) -> None:
+        """While demonstrating by hand: ``arm`` holds its pose (``held``) or is guided again,
+        the other arm as it is (``set_mode(mode, arms=[arm])``, off the GUI thread); the
+        session gets a note of it."""
+        backend = self.backend
+        button = self.panel.hold_buttons[arm]
+        if backend is None or not self.link.recording or self._arm_mode_task is not None:
+            button.setChecked(not held)
+            return
+        mode = Mode.HOLD if held else Mode.GUIDING
+        note = f"{arm_label(arm)} " + ("holds its pose" if held else "is guided again")
+
+        def work(report: Report, cancel: threading.Event) -> None:
+            report(0.0, note)
+            backend.set_mode(mode, arms=[arm])
+
+        def done(_: object) -> None:
+            self._arm_mode_task = None
+            if self.link.recording:
+                self._guard(lambda: self.link.mark(EventKind.NOTE, note))
+
+        def failed(message: str) -> None:
+            self._arm_mode_task = None
+            button.setChecked(not held)
+            self.failed.emit(f"{arm_label(arm)} did not change mode: {message}")
+
+        task = Task("arm mode", work, self)
+        task.done.connect(done)
+        task.failed.connect(failed)
+        self._arm_mode_task = task
+        task.start()
 
     @QtCore.Slot()
     def stop(self) -> None:

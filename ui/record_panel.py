@@ -34,6 +34,7 @@ class RecordPanel(QtWidgets.QGroupBox):
     stop_requested = QtCore.Signal()
     discard_requested = QtCore.Signal()
     rerecord_requested = QtCore.Signal()
+    hold_toggled = QtCore.Signal(int, bool)  # arm index, held (True) or guided again (False)
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__("Recording", parent)
@@ -49,6 +50,23 @@ class RecordPanel(QtWidgets.QGroupBox):
         self._available = {self.expert: True, self.teleop: True, self.by_hand: True}
         self.reuse_keypoints = QtWidgets.QCheckBox("reuse the previous trial's keypoints")
         self.reuse_keypoints.setEnabled(False)
+        self.hold_buttons = tuple(QtWidgets.QPushButton(f"hold arm {i + 1}") for i in range(2))
+        for index, button in enumerate(self.hold_buttons):
+            button.setCheckable(True)
+            button.setObjectName(f"holdArm{index + 1}")
+            button.setToolTip(
+                f"while demonstrating by hand: arm {index + 1} holds its pose and the other "
+                "stays in guiding mode, so one operator can demonstrate one arm at a time; "
+                "press again to guide it"
+            )
+            button.clicked.connect(
+                lambda checked, i=index: self.hold_toggled.emit(i, bool(checked))
+            )
+            button.toggled.connect(
+                lambda on, b=button, n=index + 1: b.setText(
+                    f"■ arm {n} holding (guide it)" if on else f"hold arm {n}"
+                )
+            )
 
         self.start_button = self._button("● Start", "start", self.start_requested)
         self.start_button.setObjectName("primaryButton")
@@ -80,6 +98,10 @@ class RecordPanel(QtWidgets.QGroupBox):
             drivers_layout.addWidget(radio)
         form.addRow("demonstrator", drivers)
         form.addRow("", self.reuse_keypoints)
+        holds = QtWidgets.QHBoxLayout()
+        for button in self.hold_buttons:
+            holds.addWidget(button)
+        form.addRow("by hand", holds)
         buttons = QtWidgets.QGridLayout()
         buttons.addWidget(self.start_button, 0, 0)
         buttons.addWidget(self.stop_button, 0, 1)
@@ -136,6 +158,10 @@ class RecordPanel(QtWidgets.QGroupBox):
             widget.setEnabled(not recording)
         for radio, ok in self._available.items():
             radio.setEnabled(ok and not recording)
+        for button in self.hold_buttons:
+            button.setEnabled(recording and self.driver_kind == "hand")
+            if not recording:
+                button.setChecked(False)
         if not recording:
             self.state.setText("idle")
 
