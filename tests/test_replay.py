@@ -387,3 +387,69 @@ def test_an_arms_speed_is_taken_on_its_own_clock_through_a_pairing_offset_jump()
     assert watch.peak_speed[1] < cap
     verdict = Watch(plan).check_many(shared)  # the same pairs judged on arm 1's clock
     assert verdict is not None and verdict[0] is EndReason.SPEED and "arm 2" in verdict[1]
+
+
+def _synthetic_plan(backend):
+    """A 5 cm rise of both arms of ``backend`` from where they stand, planned."""
+    from dresscapture.replay import plan_replay
+
+    state = backend.read_state()
+    start = np.array([arm.ee_position for arm in state.arms])
+    steps = np.linspace(0.0, 1.0, 40)[None, :, None]
+    path = start[:, None] + steps * np.array([0.0, 0.0, 0.05])
+    return plan_replay(path, state, backend.info.arms, SafetyLimits())
+
+
+def _still_after(backend, seconds=0.3):
+    """How far each arm moved over ``seconds`` after the replay returned, m."""
+    import time
+
+    before = np.array([arm.ee_position for arm in backend.read_state().arms])
+    time.sleep(seconds)
+    after = np.array([arm.ee_position for arm in backend.read_state().arms])
+    return np.linalg.norm(after - before, axis=1)
+
+
+def test_a_stop_before_the_replay_starts_means_the_arms_never_move():
+    from dresscapture.replay import EndReason, Replay
+    from dresscapture.robots.base import Mode
+    from dresscapture.robots.synthetic import SyntheticBackend
+
+    with SyntheticBackend() as backend:
+        backend.set_mode(Mode.HOLD)
+        replay = Replay(backend, _synthetic_plan(backend))
+        replay.stop()  # the operator's STOP, just after the plan was handed over
+        result = replay.run(timeout=10.0)
+        assert result.reason is EndReason.STOPPED
+        assert backend.mode is not Mode.FOLLOW
+        assert np.all(_still_after(backend) == 0.0)
+
+
+def test_a_stop_while_the_motions_start_halts_them_once_they_run():
+    import threading
+
+    from dresscapture.replay import EndReason, Replay
+    from dresscapture.robots.base import Mode
+    from dresscapture.robots.synthetic import SyntheticBackend
+
+    class SlowStart(SyntheticBackend):
+        """Starting the motions takes a while, and the STOP comes meanwhile."""
+
+        replay: Replay | None = None
+        stopper: threading.Thread | None = None
+
+        def follow(self, path):
+            assert self.replay is not None
+            self.stopper = threading.Thread(target=self.replay.stop)
+            self.stopper.start()
+            self.stopper.join(timeout=0.2)  # the stop waits for the motions to start
+            super().follow(path)
+
+    with SlowStart() as backend:
+        backend.set_mode(Mode.HOLD)
+        backend.replay = replay = Replay(backend, _synthetic_plan(backend))
+        result = replay.run(timeout=10.0)
+        backend.stopper.join(timeout=5.0)
+        assert result.reason is EndReason.STOPPED
+        assert backend.mode is Mode.HOLD
+        assert np.all(_still_after(backend) == 0.0)

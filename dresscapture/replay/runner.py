@@ -132,12 +132,21 @@ class Replay:
         backend.drain(timeout=0.0)  # discard what came before the start
         clock.begin(backend.read_state().time, time.monotonic())
         deadline = time.monotonic() + limit
-        try:
-            backend.follow(plan.path)
-        except BaseException:
+        # Starting the motions and a stop exclude each other: a stop that came first means they
+        # never start (the loop below then ends as stopped), one that comes while they start
+        # halts them once they run. Else a stop between the plan's hand-over and this point
+        # would halt arms at rest, and the path would then run unwatched.
+        refused: BaseException | None = None
+        with self._stop_lock:
+            if not self._stop_requested.is_set():
+                try:
+                    backend.follow(plan.path)
+                except BaseException as error:
+                    refused = error
+        if refused is not None:
             # One arm may have started before the other refused: halt whatever moves.
             self.stop()
-            raise
+            raise refused
         # The plan's clock starts when the motions did, not when follow() was called: on a
         # busy machine building and starting them takes a noticeable part of a second, and the
         # guard would read that delay as the arms trailing their path.
