@@ -453,3 +453,32 @@ def test_a_stop_while_the_motions_start_halts_them_once_they_run():
         assert result.reason is EndReason.STOPPED
         assert backend.mode is Mode.HOLD
         assert np.all(_still_after(backend) == 0.0)
+
+
+def test_a_stop_that_ends_the_motion_is_a_stop_not_a_completed_path():
+    """The STOP lands between the loop's last look at the stop and its question whether the
+    motion finished: the motion finished because it was stopped."""
+    import threading
+
+    from dresscapture.replay import EndReason, Replay
+    from dresscapture.robots.base import Mode
+    from dresscapture.robots.synthetic import SyntheticBackend
+
+    class StopLandsThere(SyntheticBackend):
+        replay: Replay | None = None
+
+        def motion_finished(self):
+            if self.replay is not None:
+                replay, self.replay = self.replay, None
+                stopper = threading.Thread(target=replay.stop)
+                stopper.start()
+                stopper.join()
+            return super().motion_finished()
+
+    with StopLandsThere() as backend:
+        backend.set_mode(Mode.HOLD)
+        replay = Replay(backend, _synthetic_plan(backend))
+        backend.replay = replay
+        result = replay.run(timeout=10.0)
+        assert result.reason is EndReason.STOPPED
+        assert backend.mode is Mode.HOLD

@@ -176,6 +176,10 @@ class Replay:
                     reason, message = EndReason.STOPPED, "stopped by the operator"
                     break
                 if backend.motion_finished():
+                    if self._stop_requested.is_set():
+                        # A stop ended the motion: stop() asks before it halts the arms.
+                        reason, message = EndReason.STOPPED, "stopped by the operator"
+                        break
                     verdict = judge(backend.drain(timeout=0.0))
                     if verdict is not None:
                         reason, message = verdict
