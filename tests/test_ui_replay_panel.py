@@ -9,6 +9,7 @@ from PySide6 import QtCore, QtGui
 
 from dresscapture.metrics import as_percent
 from dresscapture.policy import BimanualPolicy
+from dresscapture.robots.base import Mode
 from dresscapture.robots.sim import SimBackend, SimConfig
 from dresscapture.session.reader import read_session
 from dresscapture.session.records import EndReason, Garment, TrialInfo
@@ -59,11 +60,17 @@ def test_preview_then_esc_stops_the_replay_and_the_session_says_so(qtbot, panel)
     np.testing.assert_allclose(x, np.rad2deg(preview.path.spherical[0, :, 2]))
     assert panel.posture.text().startswith("previewed for ψ = 135.")
 
+    robot = panel.runner.backend
     with qtbot.waitSignal(panel.finished, timeout=120_000) as finished:
         panel.run_button.click()
         assert panel.stop_button.isEnabled() and not panel.run_button.isEnabled()
         qtbot.waitUntil(lambda: panel.state.text().startswith("replaying"), timeout=60_000)
-        qtbot.wait(300)  # the arms are moving
+        # "replaying" comes with the plan, before the motions start; Esc lands once the arms
+        # have followed the path for 0.3 s of the twin's clock (a stop before they start
+        # means they never do, and the session would hold no motion).
+        qtbot.waitUntil(lambda: robot.mode is Mode.FOLLOW, timeout=60_000)
+        began = robot.read_state().time
+        qtbot.waitUntil(lambda: robot.read_state().time >= began + 0.3, timeout=60_000)
         assert _key(panel, QtCore.Qt.Key.Key_Escape)
     trial = finished.args[0]
     assert trial.replay.reason.value == "stopped"  # the replay's own end reason
