@@ -17,6 +17,7 @@ from ui.main_window import AppConfig, MainWindow
 
 @pytest.fixture
 def window(qtbot, tmp_path):
+    """The window on the synthetic backend (``ui.backends.make_backend`` builds it), connected."""
     before = sys.getswitchinterval()
     make_application()
     config = AppConfig(
@@ -30,6 +31,17 @@ def window(qtbot, tmp_path):
     yield widget
     widget.close()
     sys.setswitchinterval(before)
+
+
+@pytest.fixture
+def reflex_at_once(monkeypatch):
+    """The window's synthetic pair stops with a simulated reflex 0.2 s after connecting."""
+    from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
+    from ui import backends
+
+    monkeypatch.setattr(
+        backends, "make_backend", lambda choice: SyntheticBackend(SyntheticConfig(fail_after=0.2))
+    )
 
 
 def _choose(window, kind):
@@ -130,27 +142,11 @@ def test_the_live_toggle_serves_the_next_recording_to_foxglove(qtbot, window):
 
 
 def test_a_robot_error_offers_the_arms_recovery_and_it_clears_the_error(
-    qtbot, tmp_path, monkeypatch
+    qtbot, reflex_at_once, window
 ):
     from dresscapture.errors import BackendError
     from dresscapture.robots.base import Gripper, Mode
-    from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
-    from ui import backends
 
-    # A synthetic pair whose arms stop with a simulated reflex 0.2 s after connecting.
-    monkeypatch.setattr(
-        backends, "make_backend", lambda choice: SyntheticBackend(SyntheticConfig(fail_after=0.2))
-    )
-    before = sys.getswitchinterval()
-    make_application()
-    config = AppConfig(
-        backend=BackendChoice(kind="synthetic"), store=tmp_path, warm_up_training=False
-    )
-    window = MainWindow(config)
-    qtbot.addWidget(window)
-    window.show()
-    window.start()
-    qtbot.waitUntil(lambda: window.backend is not None, timeout=30_000)
     backend = window.backend
     assert not window.status.recover.isVisible()  # no error, nothing to recover
     assert not window.status.release.isVisible()
@@ -183,8 +179,6 @@ def test_a_robot_error_offers_the_arms_recovery_and_it_clears_the_error(
     assert backend.fault is None
     backend.set_mode(Mode.GUIDING)  # the arms take commands again
     assert backend.mode is Mode.GUIDING
-    window.close()
-    sys.setswitchinterval(before)
 
 
 def test_demonstrating_by_hand_one_arm_holds_while_the_other_is_guided(qtbot, window):
