@@ -1,17 +1,18 @@
 """franky-sim servers that can make franky's trajectory planner fail at the start of a motion.
 
-franky plans each Cartesian waypoint motion (a hold, a replay) with Ruckig from the commanded
-state the robot reports in the motion's first control cycle: ``O_T_EE_c``, ``O_dP_EE_c`` and
-``O_ddP_EE_c`` (``CartesianWaypointMotion::initWaypointMotion``). When Ruckig cannot plan from
-that state, franky throws "Motion planner failed with error code ..." inside libfranka's control
-loop, and libfranka ends the motion as ``robot.stop()`` does (``ControlLoop::operator()`` catches
-it and sends ``StopMove``, ``Robot::Impl::cancelMotion``). On a busy computer this happens on
-its own now and then: franky extrapolates cycles its control thread missed into a state Ruckig
-cannot synchronise (error code -111).
+franky plans each waypoint motion with Ruckig from the commanded state the robot reports in the
+motion's first control cycle: a Cartesian one (a hold) from ``O_T_EE_c``, ``O_dP_EE_c`` and
+``O_ddP_EE_c`` (``CartesianWaypointMotion::initWaypointMotion``), a joint one (a replay) from
+``q_d``, ``dq_d`` and ``ddq_d`` (``JointWaypointMotion::initWaypointMotion``). When Ruckig
+cannot plan from that state, franky throws "Motion planner failed with error code ..." inside
+libfranka's control loop, and libfranka ends the motion as ``robot.stop()`` does
+(``ControlLoop::operator()`` catches it and sends ``StopMove``, ``Robot::Impl::cancelMotion``).
+On a busy computer this happens on its own now and then: franky extrapolates cycles its control
+thread missed into a state Ruckig cannot synchronise (error code -111).
 
 :class:`PlannerFailureSim` runs the servers of :class:`tests.franka_servers.SimProcess` and, on
-request (:meth:`PlannerFailureSim.fail_next_cartesian_motions`), reports a commanded
-acceleration that is not a number in the first states of the next Cartesian motions, so that
+request (:meth:`PlannerFailureSim.fail_next_motions`), reports a commanded acceleration that
+is not a number in the first states of the next Cartesian or joint position motions, so that
 franky's planner fails on them (Ruckig's input check: error code -100) — on purpose, at a
 known moment, where the busy computer's failure comes at random.
 
@@ -36,7 +37,8 @@ SPOILED_STATES = 5
 
 
 class PlannerFailureSim(SimProcess):
-    """:class:`SimProcess` whose servers spoil the start of as many Cartesian motions as asked."""
+    """:class:`SimProcess` whose servers spoil the start of as many position motions (Cartesian
+    or joint) as asked."""
 
     script = Path(__file__).resolve()
 
@@ -52,9 +54,9 @@ class PlannerFailureSim(SimProcess):
         finally:
             del os.environ[REQUEST_ENV]
 
-    def fail_next_cartesian_motions(self, count: int) -> None:
-        """Make franky's planner fail at the start of the next ``count`` Cartesian motions (of
-        any arm this process serves)."""
+    def fail_next_motions(self, count: int) -> None:
+        """Make franky's planner fail at the start of the next ``count`` Cartesian or joint
+        position motions (of any arm this process serves)."""
         self.request.write_text(str(count))
 
     def failures_left(self) -> int:
@@ -71,20 +73,29 @@ def _serve(hosts: list[str]) -> None:
     start = FrankaRobotServer.start_motion
     state = FrankaRobotServer.robot_state
 
+    #: The commanded acceleration each kind of motion is planned from, and its size.
+    planned_from = {
+        ControlMode.CARTESIAN_POSITION: ("O_ddP_EE_c", 6),
+        ControlMode.POSITION: ("ddq_d", 7),
+    }
+
     def starting(self, *args, **kwargs) -> None:  # type: ignore[no-untyped-def]
         start(self, *args, **kwargs)
-        if self._FrankaRobotServer__control_mode is not ControlMode.CARTESIAN_POSITION:
+        spoiled = planned_from.get(self._FrankaRobotServer__control_mode)
+        if spoiled is None:
             return
         left = int(request.read_text())
         if left > 0:
             request.write_text(str(left - 1))
             self.spoiled_states = SPOILED_STATES
+            self.spoiled_field = spoiled
 
     def reporting(self):  # type: ignore[no-untyped-def]
         current = state.fget(self)
         if getattr(self, "spoiled_states", 0) > 0:
             self.spoiled_states -= 1
-            return current.replace(O_ddP_EE_c=(float("nan"),) * 6)
+            name, size = self.spoiled_field
+            return current.replace(**{name: (float("nan"),) * size})
         return current
 
     FrankaRobotServer.start_motion = starting  # type: ignore[method-assign]

@@ -18,6 +18,7 @@ from dresscapture.kinematics import ArmKinematics
 from dresscapture.policy import BimanualPolicy
 from dresscapture.replay import EndReason, Replay, SafetyLimits, Workspace, plan_replay
 from dresscapture.replay.runner import robot_time_limit
+from dresscapture.replay.watch import closest_on_segments
 from dresscapture.robots.base import Gripper, Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
 from dresscapture.synthetic import seated_arm, synthetic_demonstrations
@@ -38,6 +39,10 @@ from tests.franka_servers import (
 pytestmark = [pytest.mark.franky_sim, pytest.mark.timeout(HANG_GUARD)]
 
 KIN = ArmKinematics.fr3()
+#: How far (rad, Euclidean over the 7 joints) a replayed posture may be from the planned joint
+#: polyline, and each joint from the plan's last posture once the replay completed.
+JOINT_PATH_TOLERANCE = np.deg2rad(0.5)
+JOINT_END_TOLERANCE = np.deg2rad(0.3)
 
 
 def config(hosts, **shared) -> FrankaConfig:
@@ -167,10 +172,35 @@ def test_generated_path_replays_on_both_arms_under_the_speed_cap(robot, policy):
         covariances=generated.position_covariances,
     )
     assert plan.preview.duration > 5.0 and plan.preview.limited_by == "speed cap"
-    result = Replay(robot, plan).run(
+    joints: list[np.ndarray] = []  # (2, 7) per state: what each robot's joints did
+
+    def keep_joints(states) -> None:
+        joints.extend(np.stack([arm.q for arm in s.arms]) for s in states)
+
+    result = Replay(robot, plan, on_states=keep_joints).run(
         timeout=wall_timeout(robot, robot_time_limit(plan.path.duration))
     )
     assert result.reason is EndReason.COMPLETED, result.message
+    # Each robot ran the joint path the plan checked (limits, joint speeds), not an IK of its
+    # own: every measured posture lies near the planned joint polyline, and the arm rests on
+    # the plan's last posture (judged once it had 0.5 s of robot time to settle: the replay
+    # ends once the hands are within 5 mm of the end, and joint 7 does not move them).
+    wait_robot_time(robot, 0.5)
+    settled = robot.read_state()
+    measured = np.stack(joints).swapaxes(0, 1)  # (2, K, 7)
+    for arm in (0, 1):
+        planned = plan.joints[arm]
+        _, _, distance = closest_on_segments(
+            measured[arm, ::5], planned[:-1], np.diff(planned, axis=0)
+        )
+        deviation = float(distance.min(axis=-1).max())
+        end_error = float(np.abs(settled.arms[arm].q - planned[-1]).max())
+        print(
+            f"arm {arm + 1}: joints at most {np.rad2deg(deviation):.3f} deg from the planned "
+            f"joint path, ending {np.rad2deg(end_error):.3f} deg from its last posture"
+        )
+        assert deviation < JOINT_PATH_TOLERANCE, np.rad2deg(deviation)
+        assert end_error < JOINT_END_TOLERANCE, np.rad2deg(end_error)
     assert result.peak_speed.shape == (2,)
     assert np.all(result.peak_speed > 0.8 * limits.planning_speed), result.peak_speed
     assert np.all(result.peak_speed < limits.speed_cap), result.peak_speed
@@ -199,9 +229,10 @@ def test_stop_during_replay_halts_both_arms_within_a_cycle(robot):
     assert result.reason is EndReason.STOPPED
     assert robot.last_stop is not None
     spreads = [robot.last_stop.send_spread]
-    # Both arms ramped down with franky's stop motion (the bound on its distance at the speed
-    # cap: test_franka_safety.py); the replay waited until both were at rest.
-    assert [arm.last_stop_motion for arm in robot._arms] == ["CartesianStopMotion"] * 2
+    # Both arms ramped down with franky's stop motion of the replay's joint motion (its
+    # distance at the speed cap: test_franka_safety.py); the replay waited until both were at
+    # rest.
+    assert [arm.last_stop_motion for arm in robot._arms] == ["JointStopMotion"] * 2
     assert result.stop_latency is not None and result.stop_latency >= robot.last_stop.latency
     assert robot.mode is Mode.HOLD
     # Both arms were moving when stopped and are at rest right after.

@@ -3,7 +3,8 @@ FR3 servers that make it fail at a known moment
 (:class:`tests.franka_planner_failure.PlannerFailureSim`).
 
 libfranka ends such a motion as ``robot.stop()`` does: the robot stands where it is. A hold is
-started again from there; a replay is not — it ends with the arm's error.
+started again from there, a replay's joint motion goes on along the rest of its path from the
+waypoint the arm was heading for; a planner that keeps failing is the arm's error.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from dresscapture.errors import BackendError
 from dresscapture.replay import SafetyLimits, plan_replay
 from dresscapture.robots.base import Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
-from dresscapture.robots.franka.arm import HOLD_RESTARTS
+from dresscapture.robots.franka.arm import HOLD_RESTARTS, REPLAY_RESTARTS
 from tests.franka_planner_failure import PlannerFailureSim
 from tests.franka_servers import (
     HANG_GUARD,
@@ -51,10 +52,10 @@ def failing_pair():
 
 @pytest.fixture
 def backend(failing_pair):
-    failing_pair.fail_next_cartesian_motions(0)
+    failing_pair.fail_next_motions(0)
     with FrankaBackend(config(failing_pair.hosts)) as backend:
         yield backend
-    failing_pair.fail_next_cartesian_motions(0)
+    failing_pair.fail_next_motions(0)
 
 
 def wait_for_fault(backend, robot_seconds: float, limit: float) -> BackendError | None:
@@ -80,7 +81,7 @@ def test_a_hold_the_planner_fails_on_starts_again_where_the_arm_stands(
     wait_still(backend, 1)
     before = backend.read_state()
     limit = wall_timeout(backend, 1.0)
-    failing_pair.fail_next_cartesian_motions(2)
+    failing_pair.fail_next_motions(2)
     with caplog.at_level(logging.WARNING, logger="dresscapture.robots.franka.arm"):
         backend.set_mode(Mode.HOLD)  # both holds: the first two Cartesian starts fail
         assert wait_for_fault(backend, 1.0, limit) is None
@@ -107,7 +108,7 @@ def test_a_hold_the_planner_keeps_failing_on_is_a_fault_naming_the_arm(failing_p
     wait_still(backend, 0)
     limit = wall_timeout(backend, 2.0)
     # Every start of both holds fails: each arm's hold and its restarts.
-    failing_pair.fail_next_cartesian_motions(2 * (HOLD_RESTARTS + 1))
+    failing_pair.fail_next_motions(2 * (HOLD_RESTARTS + 1))
     backend.set_mode(Mode.HOLD)
     error = wait_for_fault(backend, 2.0, limit)
     assert error is not None
@@ -118,7 +119,7 @@ def test_a_hold_the_planner_keeps_failing_on_is_a_fault_naming_the_arm(failing_p
     with pytest.raises(BackendError, match="refuse new commands"):
         backend.set_mode(Mode.HOLD)
     assert backend.fault == str(error)  # what the app's Recover arms shows, until recovered
-    failing_pair.fail_next_cartesian_motions(0)
+    failing_pair.fail_next_motions(0)
     backend.recover()
     assert backend.fault is None
     limit = wall_timeout(backend, 0.5)
@@ -126,20 +127,42 @@ def test_a_hold_the_planner_keeps_failing_on_is_a_fault_naming_the_arm(failing_p
     assert wait_for_fault(backend, 0.5, limit) is None
 
 
-def test_a_replay_the_planner_fails_on_ends_with_the_arms_error(failing_pair, backend):
+def small_replay(backend):
+    """Arm 1 from guiding to a planned 5 cm rise."""
     backend.set_mode(Mode.GUIDING)
     start = wait_still(backend, 0)
     state = backend.read_state()
     steps = np.linspace(0.0, 1.0, 60)[:, None]
-    plan = plan_replay(
+    return start, plan_replay(
         (start + steps * np.array([0.0, 0.0, 0.05]))[None], state, backend.info.arms,
         SafetyLimits(), arms=(0,),
     )  # fmt: skip
+
+
+def test_a_replay_the_planner_fails_in_goes_on_along_its_path(failing_pair, backend, caplog):
+    start, plan = small_replay(backend)
+    limit = wall_timeout(backend, plan.path.duration + 1.0)
+    failing_pair.fail_next_motions(2)
+    with caplog.at_level(logging.WARNING, logger="dresscapture.robots.franka.arm"):
+        backend.follow(plan.path)  # the replay's joint motion, and its first restart, fail
+        assert wait_for_fault(backend, plan.path.duration + 1.0, limit) is None
+    assert failing_pair.failures_left() == 0
+    assert backend._arms[0].replay_restarts == 2
+    assert sum("failed inside the replay" in r.getMessage() for r in caplog.records) == 2
+    assert backend.motion_finished() and backend.arm_modes[0] is Mode.HOLD
+    end = wait_still(backend, 0)
+    assert np.linalg.norm(end - plan.path.positions[0, -1]) < 0.002
+    assert np.linalg.norm(end - start) > 0.04
+
+
+def test_a_replay_the_planner_keeps_failing_in_ends_with_the_arms_error(failing_pair, backend):
+    _, plan = small_replay(backend)
     limit = wall_timeout(backend, plan.path.duration)
-    failing_pair.fail_next_cartesian_motions(1)
-    backend.follow(plan.path)  # from guiding: a new Cartesian motion on the robot
+    failing_pair.fail_next_motions(REPLAY_RESTARTS + 1)
+    backend.follow(plan.path)
     error = wait_for_fault(backend, plan.path.duration, limit)
     assert error is not None and "arm 'left'" in str(error)
     assert "Motion planner failed with error code -100" in str(error)
-    assert backend._arms[0].hold_restarts == 0 and not backend._arms[0].holding
+    assert backend._arms[0].replay_restarts == REPLAY_RESTARTS
+    assert failing_pair.failures_left() == 0
     assert backend.motion_finished()  # ended by the fault, which the replay then reports

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from dresscapture.errors import BackendError
+from dresscapture.kinematics import ArmKinematics
 from dresscapture.robots.base import Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
 from dresscapture.robots.franka.collision import CollisionBehavior, CollisionThresholds
@@ -500,6 +501,84 @@ def test_the_stop_button_at_the_speed_cap_ramps_down_with_a_stop_motion(recordin
     assert ramp > 0.5 * bound  # a ramp, not a preempted (instant) stop
 
 
+@pytest.mark.franky_sim
+@pytest.mark.timeout(HANG_GUARD)
+def test_the_stop_button_during_a_joint_path_at_the_cap_ramps_down_with_a_joint_stop(
+    recording_pair,
+):
+    """A replay runs as a joint motion, so ``backend.stop()`` ends it with franky's
+    ``JointStopMotion``: braking each joint under the FR3's joint limits. Measured on the
+    simulated arm, from where it was when ``stop()`` was called to where it came to rest, at
+    about the 0.25 m/s cap, and held to the Cartesian stop law's distance at the same speed (the
+    stop distance docs/real-arms.md states for holds)."""
+    from dresscapture.errors import SafetyError
+    from dresscapture.replay import SafetyLimits, plan_replay
+
+    cap = 0.25
+    with FrankaBackend(config(recording_pair.hosts, max_speed=cap)) as backend:
+        backend.set_mode(Mode.HOLD)
+        start = wait_still(backend, 0)
+        state = backend.read_state()
+        limits = SafetyLimits(speed_cap=cap, planning_fraction=0.96, acceleration=1.0, jerk=10.0)
+        # A 0.3 m straight line the arm can reach from where the module's earlier tests left it.
+        for direction in np.array([[-1.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0]]):
+            line = start + np.linspace(0.0, 0.3, 200)[:, None] * direction
+            try:
+                plan = plan_replay(line[None], state, backend.info.arms, limits, arms=(0,))
+                break
+            except SafetyError:
+                continue
+        else:
+            pytest.fail(f"no 0.3 m line from {start.round(3).tolist()} is reachable")
+        backend.follow(plan.path)
+        along = (plan.path.positions[0] - start) @ direction
+        cruise_from = float(plan.path.times[np.argmax(along > 0.1)])
+        wait_robot_time(backend, cruise_from)
+        before = backend.read_state().arms[0]
+        wait_robot_time(backend, 0.02)
+        requested = backend.read_state().arms[0]
+        speed = float(np.linalg.norm(requested.ee_position - before.ee_position)) / (
+            requested.clock - before.clock
+        )
+        backend.stop()
+        report = backend.last_stop
+        assert backend._arms[0].last_stop_motion == "JointStopMotion"
+        assert backend.mode is Mode.HOLD
+        rest = wait_still(backend, 0)
+        robot = backend._arms[0].robot
+        acceleration = np.asarray(robot.joint_acceleration_limit.get())
+        jerk = np.asarray(robot.joint_jerk_limit.get())
+    distance = float(np.linalg.norm(rest - requested.ee_position))
+    # The joint stop's reach from the request, bounded without simulation: each joint brakes
+    # from its speed under the FR3's joint limits (franky's defaults), for at most the slowest
+    # joint's stop time (Ruckig synchronises them), so joint i travels at most |dq_i| times it;
+    # the end effector at most the sum of those times each joint's lever (its Jacobian column).
+    omega = np.abs(requested.dq)
+    slowest = max(
+        ruckig_stop(w, a, j)[0] for w, a, j in zip(omega, acceleration, jerk, strict=True)
+    )
+    levers = np.linalg.norm(ArmKinematics.fr3().jacobian(requested.q)[:3], axis=0)
+    reach = float(np.sum(levers * omega * slowest))
+    per_axis = 1.0 / np.sqrt(3.0)
+    _, cartesian = ruckig_stop(
+        speed * per_axis, backend.config.max_acceleration * per_axis,
+        backend.config.max_jerk * per_axis,
+    )  # fmt: skip
+    cartesian *= np.sqrt(3.0)
+    print(
+        f"joint stop at {speed:.3f} m/s (cap {cap}): the simulated arm came to rest "
+        f"{distance * 1000:.1f} mm from where it was when stop() was called; the joint limits "
+        f"bound the stop to {reach * 1000:.1f} mm in {slowest:.3f} s (the Cartesian stop law at "
+        f"that speed: {cartesian * 1000:.1f} mm); at rest {report.latency:.3f} s after the "
+        f"request (wall clock); joint limits {acceleration.round(1).tolist()} rad/s^2, "
+        f"{jerk.round(0).tolist()} rad/s^3"
+    )
+    assert speed > 0.8 * cap, speed
+    assert float(np.linalg.norm(rest - start)) < 0.25  # stopped, not finished
+    assert distance <= cartesian, f"{distance * 1000:.1f} mm > {cartesian * 1000:.1f} mm"
+    assert distance <= reach, f"{distance * 1000:.1f} mm > the bound {reach * 1000:.1f} mm"
+
+
 # -- realtime ---------------------------------------------------------------------------------
 
 #: libfranka's own words (0.21, src/robot_impl.cpp and src/control_tools.cpp).
@@ -753,3 +832,47 @@ def test_an_arm_reporting_another_end_effector_or_stroke_is_refused(recording_pa
             )
             assert load_differences(reported, EndEffector()) == []
             assert abs(arm.max_width - 0.08) <= 0.005
+
+
+@pytest.mark.franky_sim
+@pytest.mark.timeout(HANG_GUARD)
+def test_a_joint_path_that_would_not_run_as_checked_is_refused_before_anything_moves(
+    recording_pair,
+):
+    """A replay's joint path runs only as it was checked: from the posture it was planned at,
+    with waypoints close enough that the robot's joint-space interpolation between them stays
+    on the planned line."""
+    from dataclasses import replace
+
+    from dresscapture.replay import SafetyLimits, plan_replay
+    from dresscapture.robots.base import TimedPath
+
+    with FrankaBackend(config(recording_pair.hosts)) as backend:
+        backend.set_mode(Mode.HOLD)
+        start = wait_still(backend, 0)
+        state = backend.read_state()
+        steps = np.linspace(0.0, 1.0, 60)[:, None]
+        plan = plan_replay(
+            (start + steps * np.array([0.0, 0.0, 0.05]))[None], state, backend.info.arms,
+            SafetyLimits(), arms=(0,),
+        )  # fmt: skip
+        assert plan.path.joints is not None
+        elsewhere = plan.path.joints.copy()
+        elsewhere[0, :, 6] += np.deg2rad(3.0)  # as if planned at another posture of the wrist
+        with pytest.raises(BackendError) as refused:
+            backend.follow(replace(plan.path, joints=elsewhere))
+        print(refused.value)
+        assert "deg from the arm's joint 7 (at most 1.0 deg)" in str(refused.value)
+        # What the message names: 3 deg off, to within how far the plan's own first posture
+        # (its IK at the start) is from the arm's.
+        offset = np.rad2deg(np.abs(plan.path.joints[0, 0] - backend.read_state().arms[0].q))
+        assert offset.max() < 0.5, offset
+        ends = [0, plan.path.times.size - 1]
+        sparse = TimedPath(
+            times=plan.path.times[ends], positions=plan.path.positions[:, ends], arms=(0,),
+            joints=plan.path.joints[:, ends],
+        )  # fmt: skip
+        with pytest.raises(BackendError, match=r"waypoints are up to 5\.0 cm apart"):
+            backend.follow(sparse)
+        assert backend.arm_modes[0] is Mode.HOLD and backend._arms[0].holding
+        assert np.linalg.norm(wait_still(backend, 0) - start) < 0.001

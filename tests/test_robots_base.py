@@ -32,6 +32,14 @@ def test_timed_path_validates_shapes_and_times():
         TimedPath(
             times=times, positions=np.zeros((1, 5, 3)), arms=(0,), orientations=np.ones((1, 5, 4))
         )
+    joints = np.zeros((1, 5, 7))
+    path = TimedPath(times=times, positions=np.zeros((1, 5, 3)), arms=(0,), joints=joints.tolist())
+    assert path.joints is not None and path.joints.dtype == np.float64
+    with pytest.raises(ValueError, match=r"joints must have shape \(1, 5, 7\)"):
+        TimedPath(times=times, positions=np.zeros((1, 5, 3)), arms=(0,), joints=joints[..., :6])
+    joints[0, 3, 2] = np.inf
+    with pytest.raises(ValueError, match="joints must be finite"):
+        TimedPath(times=times, positions=np.zeros((1, 5, 3)), arms=(0,), joints=joints)
 
 
 def test_arm_info_rejects_a_bad_base_pose():

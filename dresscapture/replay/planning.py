@@ -219,7 +219,7 @@ def plan_replay(
     times = timing.parametrise(
         sigma, velocity=speed, acceleration=limits.acceleration, jerk=limits.jerk
     )
-    path = TimedPath(times=times, positions=full, arms=arms)
+    path = TimedPath(times=times, positions=full, arms=arms, joints=joints)
 
     seg_speed = timing.speeds(times, full)  # (A, M-1)
     joint_fraction = (dq / np.diff(times)[None, :, None]) / kin.velocity_limits

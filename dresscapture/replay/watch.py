@@ -48,12 +48,13 @@ def closest_on_segments(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Each point's closest point on each segment ``start`` to ``start + step``.
 
-    ``points`` is (..., K, 3), ``start`` and ``step`` (..., S, 3) with the same leading axes.
+    ``points`` is (..., K, D), ``start`` and ``step`` (..., S, D) with the same leading axes
+    (D = 3 for positions, 7 for joint positions).
     Returns the position along each segment (..., K, S) in [0, 1], the closest points
-    (..., K, S, 3) and their distances (..., K, S).
+    (..., K, S, D) and their distances (..., K, S).
     """
     length2 = np.maximum(np.einsum("...si,...si->...s", step, step), 1e-18)  # (..., S)
-    rel = points[..., :, None, :] - start[..., None, :, :]  # (..., K, S, 3)
+    rel = points[..., :, None, :] - start[..., None, :, :]  # (..., K, S, D)
     u = np.clip(np.einsum("...ksi,...si->...ks", rel, step) / length2[..., None, :], 0.0, 1.0)
     closest = start[..., None, :, :] + u[..., None] * step[..., None, :, :]
     return u, closest, np.linalg.norm(points[..., :, None, :] - closest, axis=-1)
@@ -140,12 +141,15 @@ class Watch:
     def _generator_times(self, states: Sequence[RobotState], t: FloatArray) -> FloatArray:
         """Plan time (A, K) around which each arm is judged at each state.
 
-        Where the backend reports the commanded position (the real arms' ``O_T_EE_c``), the
-        plan time of the path point closest to it: how far along the path the arm's trajectory
-        generator has got. franky's generator takes at least each waypoint's planned interval
-        and never makes up time it lost (cycles this computer missed, a slow robot side), so an
-        arm can trail its schedule more and more while staying on its path, and it must be
-        judged where its generator is. Found in order: never before the previous batch's, never
+        Where the backend reports the commanded position, the plan time of the path point
+        closest to it: how far along the path the arm's trajectory generator has got. For a
+        path with joints and a backend reporting commanded joints (the real arms' ``q_d``,
+        which franky's joint generator sets), the closest point of the planned joint path to
+        them; otherwise of the planned positions to the commanded position (``O_T_EE_c``).
+        franky's generator takes at least each waypoint's planned interval and never makes up
+        time it lost (cycles this computer missed, a slow robot side), so an arm can trail its
+        schedule more and more while staying on its path, and it must be judged where its
+        generator is. Found in order: never before the previous batch's, never
         further ahead than the schedule advanced since (nor past it by more than
         :data:`LEAD_WINDOW`), so a path that comes back near itself is not skipped along.
         Elsewhere (the twin moves the arm on the schedule) the schedule time ``t``.
@@ -154,17 +158,23 @@ class Watch:
         path = self.plan.path
         times = path.times
         for row, arm in enumerate(self.arms):
-            if states[0].arms[arm].commanded is None:
+            first_state = states[0].arms[arm]
+            if path.joints is not None and first_state.commanded_q is not None:
+                commanded = np.array([s.arms[arm].commanded_q for s in states])  # (K, 7)
+                polyline = path.joints[row]
+            elif first_state.commanded is not None:
+                commanded = np.array([s.arms[arm].commanded for s in states])  # (K, 3)
+                polyline = path.positions[row]
+            else:
                 continue
-            commanded = np.array([s.arms[arm].commanded for s in states])  # (K, 3)
             before, at = self._progress[row], self._progress_at[row]
             # The latest plan time each state's generator can have reached.
             reach = np.minimum(t, before + np.maximum(t - at, 0.0)) + LEAD_WINDOW  # (K,)
             first = max(int(np.searchsorted(times, before - LEAD_WINDOW)) - 1, 0)
             last = min(int(np.searchsorted(times, reach.max(), side="right")) + 1, times.size)
             last = max(last, first + 2)
-            start = path.positions[row, first : last - 1]  # (S, 3)
-            step = path.positions[row, first + 1 : last] - start
+            start = polyline[first : last - 1]  # (S, 3) or (S, 7)
+            step = polyline[first + 1 : last] - start
             u, _, distance = closest_on_segments(commanded, start, step)  # (K, S)
             begins = times[first : last - 1]
             distance = np.where(begins[None] <= reach[:, None], distance, np.inf)

@@ -98,6 +98,10 @@ class ArmState:
         generator sets every cycle of a motion. A replay's guard judges the measured position
         against the path near the commanded one (:class:`dresscapture.replay.watch.Watch`).
         ``None`` where the backend moves the arm along the schedule itself (the twin).
+    commanded_q : ndarray, shape (7,), optional
+        The joint positions the arm's controller is told to hold at this state, rad: the real
+        FR3's desired joint positions (``q_d``), which franky's joint trajectory generator sets
+        every cycle of a joint motion (a replay). ``None`` where the backend has none.
     """
 
     q: FloatArray
@@ -107,6 +111,7 @@ class ArmState:
     gripper_width: float
     clock: float | None = None
     commanded: FloatArray | None = None
+    commanded_q: FloatArray | None = None
 
     @property
     def ee_position(self) -> FloatArray:
@@ -221,12 +226,17 @@ class TimedPath:
     orientations : ndarray, shape (A, M, 4), optional
         End-effector orientations as unit quaternions ``(w, x, y, z)``; ``None`` keeps each arm's
         orientation at the start.
+    joints : ndarray, shape (A, M, 7), optional
+        The joint positions of every sample, rad: the inverse kinematics the replay's checks ran
+        on (:func:`dresscapture.replay.plan_replay`). A backend that drives joints executes
+        these, so the robot runs the checked trajectory rather than an IK of its own.
     """
 
     times: FloatArray
     positions: FloatArray
     arms: tuple[int, ...]
     orientations: FloatArray | None = None
+    joints: FloatArray | None = None
 
     def __post_init__(self) -> None:
         times = np.asarray(self.times, dtype=np.float64)
@@ -259,6 +269,15 @@ class TimedPath:
             if not np.all(np.isfinite(quats)) or np.any(np.abs(norms - 1.0) > 1e-6):
                 raise ValueError("orientations must be finite unit quaternions (w, x, y, z)")
             object.__setattr__(self, "orientations", quats)
+        if self.joints is not None:
+            joints = np.asarray(self.joints, dtype=np.float64)
+            if joints.shape != (*positions.shape[:2], 7):
+                raise ValueError(
+                    f"joints must have shape {(*positions.shape[:2], 7)}, got {joints.shape}"
+                )
+            if not np.all(np.isfinite(joints)):
+                raise ValueError("joints must be finite")
+            object.__setattr__(self, "joints", joints)
 
     @property
     def duration(self) -> float:

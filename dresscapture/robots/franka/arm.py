@@ -55,6 +55,14 @@ STOP_TIMEOUT = 5.0
 #: synchronise ("Motion planner failed with error code -111"). A hold is the pose the arm
 #: stands at, so it starts again from there; a planner that keeps failing is a fault.
 HOLD_RESTARTS = 3
+#: How often in a row a replay's joint motion is started again after franky's planner failed
+#: inside it. franky extrapolates the cycles its control thread missed from the robot's desired
+#: joint state (``PositionWaypointMotion::extrapolateMotion``); on a busy computer a joint motion
+#: then fails now and then (on the simulated pair beside one busy process 2-3 of 20 short
+#: moves, a Cartesian one 0 of 20). The robot stopped where it was; the rest of the same checked
+#: joint path starts from the waypoint the arm was heading for, under the same limits, watched
+#: by the same guard. A planner that keeps failing is the replay's error.
+REPLAY_RESTARTS = 3
 
 #: After a grasp, how long the fingers may take to come to rest, s, and the finger speed under
 #: which they count as at rest, m/s (2 % of the default finger speed, ``gripper_speed``).
@@ -111,10 +119,18 @@ class FrankaArm:
         it a busy computer makes it miss control cycles (see the real-time set-up)."""
         self.torque_motion = False
         """Whether the motion started last is a torque motion (its stop motion is one too)."""
+        self.joint_motion = False
+        """Whether the motion started last commands joint positions (a replay's; its stop
+        motion is ``JointStopMotion``)."""
         self.holding = False
         """Whether the motion started last is a hold (:meth:`start_hold`)."""
         self.hold_restarts = 0
         """How often the running hold was started again after a planner failure."""
+        self.replay_waypoints: tuple[NDArray[np.int64], FloatArray, FloatArray] | None = None
+        """The running replay's joint waypoints (times ms, joints, velocities) with its start
+        posture first, while its path runs (:meth:`start_replay`)."""
+        self.replay_restarts = 0
+        """How often the running replay was started again after a planner failure."""
         # Held while a motion or a stop motion is started, and while the reader decides what a
         # failed motion means: a hold started again never replaces a stop motion.
         self._motion_lock = threading.RLock()
@@ -244,6 +260,7 @@ class FrankaArm:
             clock=int(state.time.to_msec()) / 1000.0,
             commanded=base[:3, :3] @ np.asarray(state.O_T_EE_c.translation).reshape(3)
             + base[:3, 3],
+            commanded_q=np.array(state.q_d, dtype=np.float64),
         )
 
     def _read_states(self) -> None:
@@ -298,7 +315,7 @@ class FrankaArm:
                         _log.warning("arm %r stopped without its stop motion: %s", self.name, error)
                     self.in_motion.clear()
                     return
-                if self._restart_hold(error):
+                if self._restart_hold(error) or self._restart_replay(error):
                     return
             # The fault is recorded before the motion counts as ended: a replay that sees the
             # motion finished must also see why (else a lost arm would read as a completed path).
@@ -319,7 +336,7 @@ class FrankaArm:
 
     # -- motions ------------------------------------------------------------------------------
 
-    def start(self, motion: Any, *, hold: bool = False) -> None:
+    def start(self, motion: Any, *, hold: bool = False, replay: bool = False) -> None:
         """Start ``motion`` asynchronously in franky's C++ control thread (``hold``: it is
         :meth:`hold_motion`'s).
 
@@ -338,14 +355,73 @@ class FrankaArm:
             finally:
                 restore_scheduling(saved)
             self.torque_motion = isinstance(motion, self._franky.BaseTorqueMotion)
+            if not replay:
+                self.replay_waypoints = None
+            self.joint_motion = isinstance(motion, self._franky.BaseJointPositionMotion)
             self.holding = hold
             self.in_motion.set()
+
+    def start_replay(
+        self, start: FloatArray, times_ms: NDArray[np.int64], joints: FloatArray,
+        velocities: FloatArray,
+    ) -> None:  # fmt: skip
+        """Start a replay's joint waypoints (:meth:`joint_waypoint_motion`) from posture
+        ``start``; see :data:`REPLAY_RESTARTS`."""
+        with self._motion_lock:
+            self.start(self.joint_waypoint_motion(times_ms, joints, velocities), replay=True)
+            self.replay_waypoints = (
+                np.concatenate([[0], times_ms]),
+                np.concatenate([np.asarray(start)[None], joints]),
+                np.concatenate([np.zeros((1, 7)), velocities]),
+            )
+            self.replay_restarts = 0
+
+    def _restart_replay(self, error: BaseException) -> bool:
+        """Start the rest of the replay's path again after franky's planner failed inside it
+        (:data:`REPLAY_RESTARTS`); False where that does not apply. Called with the motion lock
+        held."""
+        if self.replay_waypoints is None or self.holding or self.stop_requested.is_set():
+            return False
+        if not messages.planner_failed(error) or self.replay_restarts >= REPLAY_RESTARTS:
+            return False
+        ms, joints, velocities = self.replay_waypoints
+        here = self.latest.q if self.latest is not None else joints[0]
+        from dresscapture.replay.watch import closest_on_segments
+
+        _, _, distance = closest_on_segments(here[None], joints[:-1], np.diff(joints, axis=0))
+        segment = int(np.argmin(distance[0]))  # the arm is on its way to waypoint segment + 1
+        rest = slice(segment + 1, None)
+        self.replay_restarts += 1
+        _log.warning(
+            "arm %r: franky's planner failed inside the replay (%s); the robot stopped where "
+            "it was, going on along the same path from waypoint %d of %d (%d of %d)",
+            self.name, error, segment + 1, ms.size - 1, self.replay_restarts, REPLAY_RESTARTS,
+        )  # fmt: skip
+        restarts = self.replay_restarts
+        try:
+            self.start(
+                self.joint_waypoint_motion(ms[rest] - ms[segment], joints[rest], velocities[rest]),
+                replay=True,
+            )
+        except BackendError as again:
+            _log.warning("arm %r: the replay did not start again: %s", self.name, again)
+            return False
+        self.replay_restarts = restarts
+        return True
 
     def start_hold(self) -> None:
         """Hold the pose the arm stands at (:meth:`hold_motion`); see :data:`HOLD_RESTARTS`."""
         with self._motion_lock:
             self.hold_restarts = 0
             self.start(self.hold_motion(), hold=True)
+
+    def mark_holding(self) -> None:
+        """The running motion only holds its last target now (a replay's path has ended): a
+        planner failure on it starts a hold again where the arm stands, as on any hold."""
+        with self._motion_lock:
+            self.holding = True
+            self.hold_restarts = 0
+            self.replay_waypoints = None
 
     def _restart_hold(self, error: BaseException) -> bool:
         """Start the hold again after franky's planner failed on it (:data:`HOLD_RESTARTS`);
@@ -376,15 +452,21 @@ class FrankaArm:
     def begin_stop_motion(self) -> bool:
         """Start franky's stop motion of the running motion's control type, asynchronously:
         ``TorqueStopMotion`` after a torque motion (guiding) — it blends the torque into joint
-        damping and ends once the arm is at rest (at most 2 s) —, ``CartesianStopMotion`` after
-        a Cartesian one (hold, replay) — it ramps the motion down to rest. ``robot.stop()``
+        damping and ends once the arm is at rest (at most 2 s) —, ``JointStopMotion`` after a
+        joint one (a replay) and ``CartesianStopMotion`` after a Cartesian one (hold) — each
+        ramps the motion down to rest under the robot's limits. ``robot.stop()``
         instead preempts the control loop without ramping down (franky
         ``doc/guide/impedance-control.md``, "Ending a torque motion"). False when none started
         (no motion, or franky refused it); :meth:`finish_stop_motion` waits for it."""
         if self.robot is None or not self.commanded:
             return False
         franky = self._franky
-        motion = franky.TorqueStopMotion() if self.torque_motion else franky.CartesianStopMotion()
+        if self.torque_motion:
+            motion = franky.TorqueStopMotion()
+        elif self.joint_motion:
+            motion = franky.JointStopMotion()
+        else:
+            motion = franky.CartesianStopMotion()
         with self._motion_lock:
             self.stop_requested.set()
             try:
@@ -485,6 +567,25 @@ class FrankaArm:
     ) -> Any:
         """A replay motion (see :func:`motions.waypoints`)."""
         return motions.waypoints(self._franky, times_ms, poses, velocities, factor)
+
+    def joint_waypoint_motion(
+        self, times_ms: NDArray[np.int64], joints: FloatArray, velocities: FloatArray
+    ) -> Any:
+        """A replay motion through the plan's joints (see :func:`motions.joint_waypoints`)."""
+        return motions.joint_waypoints(self._franky, times_ms, joints, velocities)
+
+    def apply_joint_velocity_limit(self, limit: FloatArray) -> None:
+        """Set the robot's joint velocity limits (7,) rad/s for the next joint motion, each at
+        most the maximum franky allows for that joint.
+
+        franky accepts this only while no motion runs (``DynamicsLimit::set``): call it with the
+        arm idle.
+        """
+        try:
+            bound = self.robot.joint_velocity_limit
+            bound.set(np.minimum(np.asarray(limit, dtype=np.float64), np.asarray(bound.max)))
+        except Exception as error:
+            raise messages.explain_motion(error, self.name, self.host) from error
 
     def halt(self) -> None:
         """End the running motion ramped down to rest with franky's stop motion

@@ -27,6 +27,7 @@ import time
 from collections.abc import Iterable
 
 import numpy as np
+from numpy.typing import NDArray
 
 from dresscapture.errors import BackendError
 from dresscapture.kinematics import ArmKinematics
@@ -58,6 +59,18 @@ _SETTLE_CYCLES = 50
 #: (franky's waypoint motion keeps holding the last waypoint, so it never ends on its own; an
 #: arm that trails its schedule is still on its way when the end is due).
 _ARRIVED = 0.005
+#: How far a joint path's first sample may be from the arm's joints, rad: the plan starts where
+#: the arm stood when it was made; more means the arm moved since.
+_JOINT_START_TOLERANCE = np.deg2rad(1.0)
+#: Each joint's velocity limit during a joint path: the plan's peak for that joint times this
+#: (room for Ruckig to follow the waypoints' timing), at least _JOINT_SPEED_FLOOR, at most the
+#: FR3's limit.
+_JOINT_SPEED_MARGIN = 1.10
+_JOINT_SPEED_FLOOR = 0.05
+#: The largest distance between a joint path's waypoints, m: between them the robot
+#: interpolates in joint space, which leaves the planned line by an amount that grows with the
+#: square of the spacing (at the speed cap and a 50 ms period waypoints are 12.5 mm apart).
+_MAX_WAYPOINT_STEP = 0.02
 #: A waiting :meth:`FrankaBackend.drain` wakes once this many states are there (5 ms): a caller
 #: draining in a tight loop would otherwise wake every cycle and keep the interpreter lock from
 #: the state readers.
@@ -337,6 +350,14 @@ class FrankaBackend(Backend):
             self._modes[arm.index] = mode
 
     def follow(self, path: TimedPath) -> None:
+        """Start ``path`` on its arms.
+
+        A path with joints (every replay's: :func:`dresscapture.replay.plan_replay`) runs as
+        franky joint waypoint motions through those joints, so each robot executes the joint
+        trajectory whose limits, speeds and workspace the plan checked, under per-joint
+        velocity limits a little above the plan's peaks. A path without joints runs as Cartesian
+        waypoint motions, the elbow left to the robot's own IK, under the Cartesian limits.
+        """
         self._check_usable()
         ms = np.round(path.times * 1000.0).astype(np.int64)
         keep = motions.waypoint_samples(ms, self.config.waypoint_period_ms)
@@ -347,6 +368,80 @@ class FrankaBackend(Backend):
                 f"the path's peak speed {peak:.3f} m/s exceeds this backend's limit "
                 f"{self.config.max_speed:.3f} m/s; plan it with dresscapture.replay"
             )
+        for row, index in enumerate(path.arms):
+            current = self._arms[index].latest
+            if current is None:
+                raise BackendError(f"arm {self._arms[index].name!r} has delivered no state yet")
+            gap = float(np.linalg.norm(path.positions[row, 0] - current.ee_position))
+            if gap > 0.01:
+                raise BackendError(
+                    f"the path for arm {self._arms[index].name!r} starts {gap:.3f} m from the "
+                    "arm; plan the approach with dresscapture.replay"
+                )
+        if path.joints is not None:
+            self._follow_joints(path, ms, keep)
+        else:
+            self._follow_cartesian(path, ms, keep, peak)
+        self._follow_arms = tuple(path.arms)
+        self._follow_ends = {arm: path.positions[row, -1] for row, arm in enumerate(path.arms)}
+        now = self._newest_state.seq if self._newest_state is not None else 0
+        self._follow_end_seq = now + int(ms[-1]) + _SETTLE_CYCLES
+        for index in path.arms:
+            self._modes[index] = Mode.FOLLOW
+
+    def _follow_joints(
+        self, path: TimedPath, ms: NDArray[np.int64], keep: NDArray[np.bool_]
+    ) -> None:
+        assert path.joints is not None
+        sent = np.concatenate([[0], np.flatnonzero(keep)])  # the start, then the waypoints
+        step = np.linalg.norm(np.diff(path.positions[:, sent], axis=1), axis=-1).max()
+        if step > _MAX_WAYPOINT_STEP:
+            raise BackendError(
+                f"the path's waypoints are up to {step * 100:.1f} cm apart (at most "
+                f"{_MAX_WAYPOINT_STEP * 100:.0f} cm): between waypoints the robot interpolates "
+                "in joint space, away from the planned line; plan it with dresscapture.replay"
+            )
+        vmax = self._kin.velocity_limits
+        ready = []
+        for row, index in enumerate(path.arms):
+            arm = self._arms[index]
+            joints = path.joints[row]
+            current = arm.latest
+            assert current is not None  # checked by follow()
+            offset = np.abs(joints[0] - current.q)
+            if offset.max() > _JOINT_START_TOLERANCE:
+                joint = int(np.argmax(offset))
+                raise BackendError(
+                    f"the path for arm {arm.name!r} starts {np.rad2deg(offset[joint]):.1f} deg "
+                    f"from the arm's joint {joint + 1} (at most "
+                    f"{np.rad2deg(_JOINT_START_TOLERANCE):.1f} deg): the arm moved since the "
+                    "plan was made; plan the replay again"
+                )
+            peak = np.abs(np.diff(joints, axis=0) / np.diff(path.times)[:, None]).max(axis=0)
+            if np.any(peak > vmax):
+                joint = int(np.argmax(peak / vmax))
+                raise BackendError(
+                    f"the path for arm {arm.name!r} moves joint {joint + 1} at "
+                    f"{peak[joint]:.2f} rad/s, over its limit {vmax[joint]:.2f} rad/s; plan it "
+                    "with dresscapture.replay"
+                )
+            limit = np.clip(peak * _JOINT_SPEED_MARGIN, _JOINT_SPEED_FLOOR, vmax)
+            velocities = motions.joint_velocities(path.times, joints)
+            ready.append((arm, (joints[0], ms[keep], joints[keep], velocities[keep]), limit))
+        # A joint motion cannot take over a Cartesian one (franky's InvalidMotionTypeException):
+        # every arm of the path ends its motion first, ramped down by its stop motion. The
+        # thresholds and joint limits are set while the arms are idle.
+        self._end_motions(path.arms)
+        replay = self.config.collision.replay
+        for arm, _, limit in ready:
+            arm.apply_collision(replay)
+            arm.apply_joint_velocity_limit(limit)
+        for arm, waypoints, _ in ready:  # back to back
+            arm.start_replay(*waypoints)
+
+    def _follow_cartesian(
+        self, path: TimedPath, ms: NDArray[np.int64], keep: NDArray[np.bool_], peak: float
+    ) -> None:
         # The generator's per-axis limit for this motion: the plan's peak with 5 % to spare, at
         # most the robot's per-axis limit (max_speed / sqrt(3)) — so the true speed never
         # exceeds max_speed. A plan faster than that along one axis is slowed there, never sped.
@@ -360,14 +455,7 @@ class FrankaBackend(Backend):
         for row, index in enumerate(path.arms):
             arm = self._arms[index]
             current = arm.latest
-            if current is None:
-                raise BackendError(f"arm {arm.name!r} has delivered no state yet")
-            gap = float(np.linalg.norm(path.positions[row, 0] - current.ee_position))
-            if gap > 0.01:
-                raise BackendError(
-                    f"the path for arm {arm.name!r} starts {gap:.3f} m from the arm; plan the "
-                    "approach with dresscapture.replay"
-                )
+            assert current is not None  # checked by follow()
             poses, vel = motions.follow_targets(
                 path, row, arm.config.base_pose, current.ee_pose, limit
             )
@@ -382,12 +470,6 @@ class FrankaBackend(Backend):
         # Start both arms back to back: the motions were built beforehand.
         for arm, motion in ready:
             arm.start(motion)
-        self._follow_arms = tuple(path.arms)
-        self._follow_ends = {arm: path.positions[row, -1] for row, arm in enumerate(path.arms)}
-        now = self._newest_state.seq if self._newest_state is not None else 0
-        self._follow_end_seq = now + int(ms[-1]) + _SETTLE_CYCLES
-        for index in path.arms:
-            self._modes[index] = Mode.FOLLOW
 
     def motion_finished(self) -> bool:
         """True once the path's last waypoint is due and every arm is within :data:`_ARRIVED`
@@ -413,6 +495,7 @@ class FrankaBackend(Backend):
             if latest is None or np.linalg.norm(latest.ee_position - end) > _ARRIVED:
                 return False
         for i in self._follow_arms:
+            self._arms[i].mark_holding()  # the motion holds the path's end from here on
             self._modes[i] = Mode.HOLD
         return True
 

@@ -6,8 +6,11 @@ control loop.
 * :func:`hold` — keep the current pose (Cartesian impedance, never finishes by itself).
 * :func:`zero_torque` — kinesthetic teaching: zero torque on top of the robot's gravity
   compensation, soft repulsion near the joint limits.
-* :func:`waypoints` — a replay: Cartesian waypoints with planned velocities and arrival times,
-  jerk-limited by Ruckig under a velocity limit; holds the last waypoint when done.
+* :func:`joint_waypoints` — a replay: the plan's checked joint positions with their velocities
+  and arrival times, jerk-limited by Ruckig under per-joint velocity limits; holds the last
+  waypoint when done. The robot runs the joint trajectory the replay's checks ran on.
+* :func:`waypoints` — a path without joints: Cartesian waypoints with planned velocities and
+  arrival times under the robot's Cartesian limits, the elbow left to the robot.
 * :func:`follow_targets` — one arm's row of a :class:`TimedPath` as base-frame poses and
   velocities, thinned to about one waypoint per period.
 """
@@ -85,6 +88,35 @@ def waypoints(
         relative_dynamics_factor=franky.RelativeDynamicsFactor(factor, 1.0, 1.0),
         return_when_finished=False,
     )
+
+
+def joint_waypoints(
+    franky: Any, times_ms: NDArray[np.int64], joints: FloatArray, velocities: FloatArray
+) -> Any:
+    """A joint waypoint motion through ``joints`` (M, 7), rad.
+
+    ``times_ms`` (M,) are the planned arrival times as for :func:`waypoints`, ``velocities``
+    (M, 7) the planned joint velocities (rad/s). Ruckig runs each joint under the robot's joint
+    limits (``joint_velocity_limit`` et al., set per replay while the arm is idle). The motion
+    keeps holding its last waypoint when done.
+    """
+    targets = []
+    previous = 0
+    for ms, q, dq in zip(times_ms, joints, velocities, strict=True):
+        state = franky.JointState(np.asarray(q, dtype=np.float64), np.asarray(dq, dtype=np.float64))
+        targets.append(
+            franky.JointWaypoint(state, minimum_time=franky.Duration(int(ms - previous)))
+        )
+        previous = int(ms)
+    return franky.JointWaypointMotion(targets, return_when_finished=False)
+
+
+def joint_velocities(times: FloatArray, joints: FloatArray) -> FloatArray:
+    """Planned joint velocities (M, 7) of ``joints`` (M, 7) at ``times`` (M,): central
+    differences, zero at both ends (the path starts and ends at rest)."""
+    dq = np.gradient(joints, times, axis=0)
+    dq[0] = dq[-1] = 0.0
+    return dq
 
 
 def waypoint_samples(ms: NDArray[np.int64], period_ms: int) -> NDArray[np.bool_]:
