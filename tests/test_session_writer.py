@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -10,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from dresscapture.robots.base import GarmentState, TimedPath
 from dresscapture.session import schemas as sc
+from dresscapture.session import sink
 from dresscapture.session.engines import Engine
 from dresscapture.session.export import export_session
 from dresscapture.session.metadata import ClockOrigin
@@ -153,6 +156,36 @@ def test_files_are_chunked_zstd_indexed_and_each_chunk_spans_one_flush(tmp_path)
     assert sum(c.compressed_size for c in summary.chunk_indexes) < sum(
         c.uncompressed_size for c in summary.chunk_indexes
     )
+
+
+@pytest.mark.parametrize("engine", list(Engine))
+def test_each_chunk_close_is_one_write_and_nothing_reaches_the_file_between(
+    tmp_path, monkeypatch, engine
+):
+    path = tmp_path / "s.mcap"
+    writer = SessionWriter(
+        path,
+        session_id="s",
+        trial=trial(),
+        backend=BACKEND,
+        origin=ClockOrigin(0.0, 10**18),
+        config=WriterConfig(engine=engine),
+    )
+    writes = []
+    write = os.write
+    monkeypatch.setattr(
+        sink.os, "write", lambda fd, data: writes.append(len(data)) or write(fd, data)
+    )
+    states = make_states(100)
+    for start in range(0, 100, 25):
+        size = path.stat().st_size
+        writer.write_states(states[start : start + 25])
+        assert writes == [] and path.stat().st_size == size  # the open chunk stays in memory
+        writer.flush()
+        assert len(writes) == 1 and path.stat().st_size == size + writes[0]
+        writes.clear()
+    writer.close(RecordingStats(EndReason.COMPLETED, "", 100, 0, 0, 0.001, 0.099, 0.0))
+    assert read_session(path).arms[0].seq.tolist() == list(range(100))
 
 
 def test_close_twice_is_safe_and_writing_after_close_is_refused(tmp_path):

@@ -100,6 +100,7 @@ class FoxgloveEngine:
             raise _sink_error(self._sink, error) from error
         if self._sink.failure is not None:  # failed inside a log call, which reports nothing
             raise self._sink.failure
+        self._sink.flush()  # records written without a flush of the writer's own (metadata)
 
     def flush(self) -> None:
         """Close the open chunk and write it, with its message indexes, to the sink."""
@@ -137,6 +138,7 @@ class McapEngine:
 
         from dresscapture import __version__
 
+        self._sink = sink
         self._writer = Writer(
             sink,  # type: ignore[arg-type]  # a file-like object with write/tell/flush
             chunk_size=1 << 62,  # chunks end at flush(), as with the Rust writer
@@ -166,12 +168,15 @@ class McapEngine:
 
     def flush(self) -> None:
         self._writer.flush()
+        self._sink.flush()
 
     def metadata(self, name: str, values: Mapping[str, str]) -> None:
         self._writer.add_metadata(name, dict(values))
+        self._sink.flush()
 
     def finish(self) -> None:
         self._writer.finish()
+        self._sink.flush()
 
     def abandon(self) -> None:
         pass  # the Python writer holds nothing but memory

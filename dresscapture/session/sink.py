@@ -43,7 +43,13 @@ class FileSink:
     complete record ends.
 
     The writer calls :meth:`mark_good` after each chunk or record it closed, so ``good`` is a
-    record boundary; a failed write is undone by truncating back to it. The first failed write
+    record boundary; a failed write is undone by truncating back to it.
+
+    Writes are collected and go to the file in one ``os.write`` at :meth:`flush`, which the MCAP
+    writer calls at the end of every chunk it closes (and the engines after every other record):
+    a chunk, its message indexes and the writer's other records of one flush cost one system
+    call, not one each. Nothing is written between chunk closes, so what a kill loses is still
+    the open chunk. The first failed write
     poisons the sink: every later write raises the same error, so a writer that still tries to
     finish the file after a failure (foxglove-sdk's closes itself when dropped) cannot append
     anything that the recovery code did not put there.
@@ -52,7 +58,10 @@ class FileSink:
     def __init__(self, path: Path) -> None:
         self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
         self.offset = 0
+        """Bytes handed to the sink (those of :meth:`flush` included: the file's end once
+        flushed)."""
         self.good = 0
+        self._pending: list[bytes] = []
         self.failure: OSError | None = None
         """The write error that stopped the sink, if any."""
         self._can_reserve = _fallocate is not None
@@ -66,16 +75,25 @@ class FileSink:
     def write(self, data: bytes | bytearray | memoryview) -> int:
         if self.failure is not None:
             raise self.failure
-        view = memoryview(data)
+        self._pending.append(data if type(data) is bytes else bytes(data))
+        self.offset += len(data)
+        return len(data)
+
+    def flush(self) -> None:
+        """Write what was collected since the last flush to the file."""
+        if not self._pending:
+            return
+        if self.failure is not None:
+            raise self.failure
+        pending = self._pending
+        self._pending = []
+        view = memoryview(pending[0] if len(pending) == 1 else b"".join(pending))
         try:
             while view:
-                n = os.write(self.fd, view)
-                self.offset += n
-                view = view[n:]
+                view = view[os.write(self.fd, view) :]
         except OSError as error:
             self.failure = error
             raise
-        return len(data)
 
     def refuse_writes(self) -> None:
         """Fail every later write (the writer is being dropped after a failure)."""
@@ -83,7 +101,8 @@ class FileSink:
             self.failure = OSError(errno.EBADF, "the session writer was stopped after a failure")
 
     def mark_good(self) -> None:
-        """Everything written so far ends at a record boundary."""
+        """Everything written so far ends at a record boundary (and is flushed to the file)."""
+        self.flush()
         self.good = self.offset
 
     def tell(self) -> int:
@@ -96,10 +115,8 @@ class FileSink:
             raise OSError(errno.ESPIPE, f"a session file is only appended to (seek to {target})")
         return self.offset
 
-    def flush(self) -> None:
-        pass  # every write() already went to the OS
-
     def truncate(self, offset: int) -> None:
+        self._pending = []
         os.ftruncate(self.fd, offset)
         os.lseek(self.fd, offset, os.SEEK_SET)
         self.offset = self.good = offset
@@ -142,6 +159,7 @@ class FileSink:
         Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(builder)
         try:
             self.write(builder.end() + MCAP0_MAGIC)
+            self.flush()
             os.fsync(self.fd)
         except OSError:
             self.truncate(good)
