@@ -20,6 +20,38 @@ from dresscapture.session import schemas as sc
 from dresscapture.session import wire
 from dresscapture.session.keypoints import KeypointSet
 
+# Foxglove's FrameTransforms and PoseInFrame serialized directly, byte for byte what protobuf
+# writes for the messages of fg.frame_transforms and fg.pose_in_frame (the tests compare them):
+# fields in number order, zero doubles left out, every sub-message present once assigned.
+
+_WORLD_FRAME_ID = wire.message_field(2, fg.WORLD.encode())
+
+
+def frame_fields(parent: str, child: str) -> bytes:
+    """A ``FrameTransform``'s ``parent_frame_id`` and ``child_frame_id`` fields."""
+    return wire.message_field(2, parent.encode()) + wire.message_field(3, child.encode())
+
+
+def _vector_and_quaternion(number: int, position: list[float], quat_xyzw: list[float]) -> bytes:
+    """A ``Vector3`` as field ``number`` and a ``Quaternion`` as field ``number + 1``."""
+    return wire.message_field(number, wire.encode_doubles(position)) + wire.message_field(
+        number + 1, wire.encode_doubles(quat_xyzw)
+    )
+
+
+def transform_fields(
+    parent: str, child: str, position: list[float], quat_xyzw: list[float]
+) -> bytes:
+    """A ``FrameTransform`` without its timestamp: frames, translation (3,), rotation (x, y, z,
+    w)."""
+    return frame_fields(parent, child) + _vector_and_quaternion(4, position, quat_xyzw)
+
+
+def encode_frame_transforms(stamp: bytes, transforms: list[bytes]) -> bytes:
+    """``FrameTransforms`` of transforms (:func:`transform_fields`) sharing one timestamp field
+    (``wire.message_field(1, wire.timestamp(time_ns))``)."""
+    return b"".join([wire.message_field(1, stamp + fields) for fields in transforms])
+
 
 class ViewRates(Protocol):
     """The rates of the view (:class:`~dresscapture.session.writer.WriterConfig` has them)."""
@@ -53,7 +85,7 @@ class FoxgloveView:
         self._block_start: float | None = None
         self._last_update = 0.0
         self._pose_topics = [sc.arm_pose_topic(i) for i in range(n_arms)]
-        self._ee_frames = [(fg.WORLD, fg.ee_frame(i)) for i in range(n_arms)]
+        self._ee_frames = [frame_fields(fg.WORLD, fg.ee_frame(i)) for i in range(n_arms)]
         self.set_keypoints(None)
 
     def set_keypoints(self, keypoints: KeypointSet | None) -> None:
@@ -63,9 +95,11 @@ class FoxgloveView:
         if keypoints is not None:
             frames.append((fg.WORLD, fg.DRESSING_FRAME))
             poses.append(fg.dressing_frame_transform(keypoints))
-        self._static_frames = frames
-        self._static_positions = [pose[:3, 3].tolist() for pose in poses]
-        self._static_quats = fg.quaternions_xyzw(np.array([pose[:3, :3] for pose in poses]))
+        quats = fg.quaternions_xyzw(np.array([pose[:3, :3] for pose in poses]))
+        self._static_transforms = [
+            transform_fields(parent, child, pose[:3, 3].tolist(), quat)
+            for (parent, child), pose, quat in zip(frames, poses, quats, strict=True)
+        ]
         if keypoints is not None:
             frame = keypoints.frame
             self._frame_origin = frame.origin.tolist()
@@ -113,15 +147,15 @@ class FoxgloveView:
         rotations = [arm.ee_pose[:3, :3] for arm in state.arms]
         positions = [arm.ee_pose[:3, 3].tolist() for arm in state.arms]
         quats = fg.quaternions_xyzw(np.array(rotations))
-        transforms = fg.frame_transforms(
-            log_time,
-            self._static_frames + self._ee_frames,
-            self._static_positions + positions,
-            self._static_quats + quats,
-        )
-        yield "/tf", transforms.SerializeToString()
+        stamp = wire.message_field(1, wire.timestamp(log_time))
+        moving = [
+            frames + _vector_and_quaternion(4, position, quat)
+            for frames, position, quat in zip(self._ee_frames, positions, quats, strict=True)
+        ]
+        yield "/tf", encode_frame_transforms(stamp, self._static_transforms + moving)
         for topic, position, quat in zip(self._pose_topics, positions, quats, strict=True):
-            yield topic, fg.pose_in_frame(log_time, position, quat).SerializeToString()
+            pose = wire.message_field(3, _vector_and_quaternion(1, position, quat))
+            yield topic, stamp + _WORLD_FRAME_ID + pose
 
     def _paths(self, state: RobotState, log_time: int) -> Iterator[tuple[str, bytes]]:
         if self._block_start is None:

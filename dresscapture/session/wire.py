@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Callable, Iterable, Sequence
+from itertools import chain
 from typing import Any
 
 import numpy as np
@@ -123,11 +124,34 @@ def encode_robot_state(state: RobotState) -> bytes:
     return join(parts)
 
 
+#: Fields 1..n of doubles, every one written (tag byte, value), by field count.
+_DOUBLE_FIELDS = [struct.Struct("<" + "Bd" * n).pack for n in range(16)]
+_DOUBLE_TAGS = [number << 3 | 1 for number in range(1, 16)]
+
+
 def encode_doubles(values: Sequence[float]) -> bytes:
     """A message of scalar double fields numbered 1, 2, ... in order (zeros left out)."""
+    if len(values) < len(_DOUBLE_FIELDS) and 0.0 not in values:  # no field left out
+        return _DOUBLE_FIELDS[len(values)](
+            *chain.from_iterable(zip(_DOUBLE_TAGS, values, strict=False))
+        )
     out = []
     for number, value in enumerate(values, start=1):
         data = _DOUBLE(value)
         if data != _ZERO:
             out.append(bytes((number << 3 | 1,)) + data)
     return b"".join(out)
+
+
+def message_field(number: int, body: bytes) -> bytes:
+    """A length-delimited field ``number`` holding ``body``: a set sub-message (written even
+    when empty, as protobuf writes a sub-message that was assigned) or a string's UTF-8 bytes."""
+    return bytes((number << 3 | 2,)) + varint(len(body)) + body
+
+
+def timestamp(time_ns: int) -> bytes:
+    """A ``google.protobuf.Timestamp`` (``FromNanoseconds``: seconds and non-negative nanos)."""
+    seconds, nanos = divmod(time_ns, 1_000_000_000)
+    return (b"\x08" + varint(seconds & 0xFFFF_FFFF_FFFF_FFFF) if seconds else b"") + (
+        b"\x10" + varint(nanos) if nanos else b""
+    )
