@@ -65,6 +65,10 @@ def test_arrays_of_another_layout_dtype_or_shape_fall_back_to_protobuf():
         ArmState(base.q[:6], base.dq, rng.normal(size=8), base.ee_pose, 0.04),  # same total
         ArmState(base.q, base.dq, base.tau, pose_f, 0.04),
         ArmState(base.q, base.dq, base.tau, base.ee_pose.astype(">f8"), 0.04),
+        ArmState(base.q, base.dq, base.tau, rng.normal(size=(4, 8))[:, ::2], 0.04),  # strided
+        ArmState(base.q, base.dq, base.tau, base.ee_pose.ravel(), 0.04),  # 16, flat
+        ArmState(base.q, base.dq, base.tau, base.ee_pose.astype(np.float32), 0.0),
+        ArmState(np.zeros(7), np.zeros(7), np.zeros(7), np.zeros((4, 4)), -0.0),
     ]
     for arm in variants:
         state = RobotState(seq=5, time=0.005, arms=(base, arm))

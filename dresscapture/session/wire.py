@@ -27,7 +27,7 @@ what protobuf would write.
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Sequence
 from itertools import chain
 from typing import Any
 
@@ -42,7 +42,6 @@ _ZERO = bytes(8)
 _TAG_DQ = b"\x1a\x38"
 _TAG_TAU = b"\x22\x38"
 _TAG_POSE = b"\x2a\x80\x01"
-_TAG_GRIPPER = b"\x31"
 #: ArmState body length without the arm index and the gripper width: 3 x (2 + 56) + 3 + 128.
 _ARM_CORE = 3 * (2 + 56) + 3 + 128
 
@@ -73,55 +72,58 @@ def _arm_prefix(index: int) -> bytes:
 
 
 _PREFIXES = tuple(_arm_prefix(i) for i in range(8))
-#: (arm index, body length) -> the ArmState field's tag and length, for the bodies that
-#: standard arrays give (with and without the gripper width); any other length falls back.
-_HEADERS = {
-    (i, len(prefix) - 2 + _ARM_CORE + extra): b"\x1a" + varint(len(prefix) - 2 + _ARM_CORE + extra)
-    for i, prefix in enumerate(_PREFIXES)
-    for extra in (0, 9)
-}
+#: Per arm index: the ArmState field's tag, length and arm index, and the tag and length of
+#: ``q``, for a body of standard arrays without the gripper width and with it.
+_ARM_HEADS = tuple(
+    (b"\x1a" + varint(body) + prefix, b"\x1a" + varint(body + 9) + prefix)
+    for prefix in _PREFIXES
+    for body in [len(prefix) - 2 + _ARM_CORE]
+)
 
 
 def encode_robot_state(state: RobotState) -> bytes:
     """``/robot/state``: the serialized ``RobotState`` of one control cycle."""
     seq = state.seq
     time = _DOUBLE(state.time)
-    parts = [
+    arms = state.arms
+    if seq < 0 or len(arms) > len(_PREFIXES):
+        return messages.robot_state(state)
+    parts: list[Any] = [  # bytes and arrays (their buffers)
         (b"\x08" + varint(seq) if seq > 0 else b"") + (b"\x11" + time if time != _ZERO else b"")
     ]
-    if seq < 0 or len(state.arms) > len(_PREFIXES):
-        return messages.robot_state(state)
-    join: Callable[[Iterable[Any]], bytes] = b"".join  # bytes and arrays (their buffers)
-    for i, arm in enumerate(state.arms):
+    for i, arm in enumerate(arms):
         gripper = _DOUBLE(arm.gripper_width)
         try:
             q, dq, tau, pose = arm.q, arm.dq, arm.tau, arm.ee_pose
             if not (
                 _FLOAT64 is q.dtype is dq.dtype is tau.dtype is pose.dtype
                 and 7 == q.size == dq.size == tau.size
+                and pose.size == 16
             ):
-                return messages.robot_state(state)
-            body = join(
-                (
-                    _PREFIXES[i],
-                    q,
-                    _TAG_DQ,
-                    dq,
-                    _TAG_TAU,
-                    tau,
-                    _TAG_POSE,
-                    pose.tobytes("F"),
-                    _TAG_GRIPPER + gripper if gripper != _ZERO else b"",
-                )
-            )
-        except (AttributeError, TypeError, BufferError):  # not a contiguous float64 array
+                return messages.robot_state(state)  # arrays of another dtype or shape
+            column_major = pose.tobytes("F")
+        except (AttributeError, TypeError):  # not an array
             return messages.robot_state(state)
-        header = _HEADERS.get((i, len(body)))
-        if header is None:
-            return messages.robot_state(state)  # arrays of another shape
-        parts.append(header)
-        parts.append(body)
-    return join(parts)
+        if gripper != _ZERO:
+            head = _ARM_HEADS[i][1]
+            parts += (
+                head,
+                q,
+                _TAG_DQ,
+                dq,
+                _TAG_TAU,
+                tau,
+                _TAG_POSE,
+                column_major,
+                b"\x31",
+                gripper,
+            )
+        else:
+            parts += (_ARM_HEADS[i][0], q, _TAG_DQ, dq, _TAG_TAU, tau, _TAG_POSE, column_major)
+    try:
+        return b"".join(parts)
+    except (BufferError, TypeError):  # an array that is not contiguous
+        return messages.robot_state(state)
 
 
 #: Fields 1..n of doubles, every one written (tag byte, value), by field count.
