@@ -188,6 +188,32 @@ def test_each_chunk_close_is_one_write_and_nothing_reaches_the_file_between(
     assert read_session(path).arms[0].seq.tolist() == list(range(100))
 
 
+def test_chunks_closed_by_size_inside_a_batch_keep_every_count(tmp_path):
+    path = tmp_path / "s.mcap"
+    writer = SessionWriter(
+        path,
+        session_id="s",
+        trial=trial(),
+        backend=BACKEND,
+        origin=ClockOrigin(0.0, 10**18),
+        config=WriterConfig(chunk_size=4096),  # a chunk every six states or so
+    )
+    states = make_states(300)
+    states = states[:100] + states[101:]  # one cycle lost: a 2 ms gap
+    writer.write_states(states[:150])
+    assert writer.samples == 150 and writer._open_bytes < 4096
+    writer.write_states(states[150:])
+    writer.flush()
+    assert writer.samples == 299 and writer.first_time == 0.0
+    assert writer.last_time == states[-1].time
+    assert writer.max_gap == pytest.approx(0.002)
+    writer.close(RecordingStats(EndReason.COMPLETED, "", 299, 0, 1, 0.002, 0.299, 0.0))
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) >= 40
+    assert read_session(path).arms[0].seq.tolist() == [s.seq for s in states]
+
+
 def test_close_twice_is_safe_and_writing_after_close_is_refused(tmp_path):
     path = tmp_path / "s.mcap"
     writer = SessionWriter(

@@ -288,11 +288,14 @@ class SessionWriter:
         live = self._live_loggers.get(sc.ROBOT_STATE)
         encode = self._encode_state
         view = self._view
+        due = view.next_due
         unix_ns, origin_s = self.origin.unix_ns, self.origin.backend_time
         chunk_size = self.config.chunk_size
         last, max_gap = self.last_time, self.max_gap
         if last is None:
             self.first_time = last = states[0].time
+        open_bytes = self._open_bytes
+        written = 0  # states not counted in self.samples yet
         for state in states:
             t = state.time
             log_time = unix_ns + round((t - origin_s) * 1e9)  # ClockOrigin.log_time
@@ -303,15 +306,21 @@ class SessionWriter:
             if t - last > max_gap:
                 max_gap = t - last
             last = t
-            self.samples += 1
-            self._open_bytes += len(data)
-            if t >= view.next_due:
+            written += 1
+            open_bytes += len(data)
+            if t >= due:
+                self._open_bytes = open_bytes
                 for topic, view_data in view.messages(state, log_time):
                     self._put(topic, log_time, view_data)
-            if self._open_bytes >= chunk_size:
-                self.last_time, self.max_gap = last, max_gap
+                open_bytes, due = self._open_bytes, view.next_due
+            if open_bytes >= chunk_size:
+                self.samples += written
+                self.last_time, self.max_gap, self._open_bytes = last, max_gap, open_bytes
+                written = 0
                 self.flush()
-        self.last_time, self.max_gap = last, max_gap
+                open_bytes = self._open_bytes
+        self.samples += written
+        self.last_time, self.max_gap, self._open_bytes = last, max_gap, open_bytes
         if self._sink.failure is not None:  # a write inside a log call (which reports nothing)
             raise self._sink.failure
 
