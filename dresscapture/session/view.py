@@ -3,7 +3,10 @@
 :class:`FoxgloveView` turns the control-rate robot states into ``/tf`` (arm bases, end
 effectors, the dressing frame), ``/arm{i}/ee_pose`` and the end-effector paths of
 ``/scene/paths``, at the rates of :class:`~dresscapture.session.writer.WriterConfig`. The
-message builders themselves are in :mod:`dresscapture.session.foxglove`.
+frequent ones (``/tf``, the poses, ``/spherical``) are serialized directly
+(:mod:`dresscapture.session.wire`), the frames that do not move encoded once; they are byte for
+byte what protobuf writes for the messages of :mod:`dresscapture.session.foxglove`'s builders,
+which build the rest.
 """
 
 from __future__ import annotations
@@ -32,11 +35,9 @@ def frame_fields(parent: str, child: str) -> bytes:
     return wire.message_field(2, parent.encode()) + wire.message_field(3, child.encode())
 
 
-def _vector_and_quaternion(number: int, position: list[float], quat_xyzw: list[float]) -> bytes:
-    """A ``Vector3`` as field ``number`` and a ``Quaternion`` as field ``number + 1``."""
-    return wire.message_field(number, wire.encode_doubles(position)) + wire.message_field(
-        number + 1, wire.encode_doubles(quat_xyzw)
-    )
+def _vector_and_quaternion(number: int, vector: bytes, quaternion: bytes) -> bytes:
+    """A serialized ``Vector3`` as field ``number`` and a ``Quaternion`` as field ``number + 1``."""
+    return wire.message_field(number, vector) + wire.message_field(number + 1, quaternion)
 
 
 def transform_fields(
@@ -44,7 +45,8 @@ def transform_fields(
 ) -> bytes:
     """A ``FrameTransform`` without its timestamp: frames, translation (3,), rotation (x, y, z,
     w)."""
-    return frame_fields(parent, child) + _vector_and_quaternion(4, position, quat_xyzw)
+    vector, quaternion = wire.encode_doubles(position), wire.encode_doubles(quat_xyzw)
+    return frame_fields(parent, child) + _vector_and_quaternion(4, vector, quaternion)
 
 
 def encode_frame_transforms(stamp: bytes, transforms: list[bytes]) -> bytes:
@@ -148,14 +150,20 @@ class FoxgloveView:
         positions = [arm.ee_pose[:3, 3].tolist() for arm in state.arms]
         quats = fg.quaternions_xyzw(np.array(rotations))
         stamp = wire.message_field(1, wire.timestamp(log_time))
+        encoded = [
+            (wire.encode_doubles(position), wire.encode_doubles(quat))
+            for position, quat in zip(positions, quats, strict=True)
+        ]
         moving = [
-            frames + _vector_and_quaternion(4, position, quat)
-            for frames, position, quat in zip(self._ee_frames, positions, quats, strict=True)
+            frames + _vector_and_quaternion(4, *pose)
+            for frames, pose in zip(self._ee_frames, encoded, strict=True)
         ]
         yield "/tf", encode_frame_transforms(stamp, self._static_transforms + moving)
-        for topic, position, quat in zip(self._pose_topics, positions, quats, strict=True):
-            pose = wire.message_field(3, _vector_and_quaternion(1, position, quat))
-            yield topic, stamp + _WORLD_FRAME_ID + pose
+        for topic, pose in zip(self._pose_topics, encoded, strict=True):
+            yield (
+                topic,
+                stamp + _WORLD_FRAME_ID + wire.message_field(3, _vector_and_quaternion(1, *pose)),
+            )
 
     def _paths(self, state: RobotState, log_time: int) -> Iterator[tuple[str, bytes]]:
         if self._block_start is None:

@@ -22,6 +22,9 @@ Wire layout of ``RobotState`` (field numbers of :mod:`dresscapture.session.schem
 
 Arrays of another shape or dtype fall back to the reference encoder, so the result is always
 what protobuf would write.
+
+Also here: the pieces the Foxglove view is serialized from (:func:`encode_doubles` for
+``Vector3``, ``Quaternion`` and ``SphericalState``, :func:`message_field`, :func:`timestamp`).
 """
 
 from __future__ import annotations
