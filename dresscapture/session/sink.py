@@ -43,16 +43,16 @@ class FileSink:
     complete record ends.
 
     The writer calls :meth:`mark_good` after each chunk or record it closed, so ``good`` is a
-    record boundary; a failed write is undone by truncating back to it.
+    record boundary; a failed write is undone by truncating back to it. The first failed write
+    poisons the sink: every later write raises the same error, so a writer that still tries to
+    finish the file after a failure (foxglove-sdk's closes itself when dropped) cannot append
+    anything that the recovery code did not put there.
 
     Writes are collected and go to the file in one ``os.write`` at :meth:`flush`, which the MCAP
     writer calls at the end of every chunk it closes (and the engines after every other record):
     a chunk, its message indexes and the writer's other records of one flush cost one system
     call, not one each. Nothing is written between chunk closes, so what a kill loses is still
-    the open chunk. The first failed write
-    poisons the sink: every later write raises the same error, so a writer that still tries to
-    finish the file after a failure (foxglove-sdk's closes itself when dropped) cannot append
-    anything that the recovery code did not put there.
+    the open chunk.
     """
 
     def __init__(self, path: Path) -> None:
@@ -80,7 +80,8 @@ class FileSink:
         return len(data)
 
     def flush(self) -> None:
-        """Write what was collected since the last flush to the file."""
+        """Write what was collected since the last flush to the file; raises the ``OSError``
+        that stops the sink (a full disk ...)."""
         if not self._pending:
             return
         if self.failure is not None:
