@@ -3,7 +3,10 @@
 :class:`FoxgloveView` turns the control-rate robot states into ``/tf`` (arm bases, end
 effectors, the dressing frame), ``/arm{i}/ee_pose`` and the end-effector paths of
 ``/scene/paths``, at the rates of :class:`~dresscapture.session.writer.WriterConfig`. The
-message builders themselves are in :mod:`dresscapture.session.foxglove`.
+frequent ones (``/tf``, the poses, ``/spherical``) are serialized directly
+(:mod:`dresscapture.session.wire`), the frames that do not move encoded once; they are byte for
+byte what protobuf writes for the messages of :mod:`dresscapture.session.foxglove`'s builders,
+which build the rest.
 """
 
 from __future__ import annotations
@@ -19,6 +22,37 @@ from dresscapture.session import foxglove as fg
 from dresscapture.session import schemas as sc
 from dresscapture.session import wire
 from dresscapture.session.keypoints import KeypointSet
+
+# Foxglove's FrameTransforms and PoseInFrame serialized directly, byte for byte what protobuf
+# writes for the messages of fg.frame_transforms and fg.pose_in_frame (the tests compare them):
+# fields in number order, zero doubles left out, every sub-message present once assigned.
+
+_WORLD_FRAME_ID = wire.message_field(2, fg.WORLD.encode())
+
+
+def frame_fields(parent: str, child: str) -> bytes:
+    """A ``FrameTransform``'s ``parent_frame_id`` and ``child_frame_id`` fields."""
+    return wire.message_field(2, parent.encode()) + wire.message_field(3, child.encode())
+
+
+def _vector_and_quaternion(number: int, vector: bytes, quaternion: bytes) -> bytes:
+    """A serialized ``Vector3`` as field ``number`` and a ``Quaternion`` as field ``number + 1``."""
+    return wire.message_field(number, vector) + wire.message_field(number + 1, quaternion)
+
+
+def transform_fields(
+    parent: str, child: str, position: list[float], quat_xyzw: list[float]
+) -> bytes:
+    """A ``FrameTransform`` without its timestamp: frames, translation (3,), rotation (x, y, z,
+    w)."""
+    vector, quaternion = wire.encode_doubles(position), wire.encode_doubles(quat_xyzw)
+    return frame_fields(parent, child) + _vector_and_quaternion(4, vector, quaternion)
+
+
+def encode_frame_transforms(stamp: bytes, transforms: list[bytes]) -> bytes:
+    """``FrameTransforms`` of transforms (:func:`transform_fields`) sharing one timestamp field
+    (``wire.message_field(1, wire.timestamp(time_ns))``)."""
+    return b"".join([wire.message_field(1, stamp + fields) for fields in transforms])
 
 
 class ViewRates(Protocol):
@@ -53,7 +87,7 @@ class FoxgloveView:
         self._block_start: float | None = None
         self._last_update = 0.0
         self._pose_topics = [sc.arm_pose_topic(i) for i in range(n_arms)]
-        self._ee_frames = [(fg.WORLD, fg.ee_frame(i)) for i in range(n_arms)]
+        self._ee_frames = [frame_fields(fg.WORLD, fg.ee_frame(i)) for i in range(n_arms)]
         self.set_keypoints(None)
 
     def set_keypoints(self, keypoints: KeypointSet | None) -> None:
@@ -63,9 +97,11 @@ class FoxgloveView:
         if keypoints is not None:
             frames.append((fg.WORLD, fg.DRESSING_FRAME))
             poses.append(fg.dressing_frame_transform(keypoints))
-        self._static_frames = frames
-        self._static_positions = [pose[:3, 3].tolist() for pose in poses]
-        self._static_quats = fg.quaternions_xyzw(np.array([pose[:3, :3] for pose in poses]))
+        quats = fg.quaternions_xyzw(np.array([pose[:3, :3] for pose in poses]))
+        self._static_transforms = [
+            transform_fields(parent, child, pose[:3, 3].tolist(), quat)
+            for (parent, child), pose, quat in zip(frames, poses, quats, strict=True)
+        ]
         if keypoints is not None:
             frame = keypoints.frame
             self._frame_origin = frame.origin.tolist()
@@ -113,15 +149,21 @@ class FoxgloveView:
         rotations = [arm.ee_pose[:3, :3] for arm in state.arms]
         positions = [arm.ee_pose[:3, 3].tolist() for arm in state.arms]
         quats = fg.quaternions_xyzw(np.array(rotations))
-        transforms = fg.frame_transforms(
-            log_time,
-            self._static_frames + self._ee_frames,
-            self._static_positions + positions,
-            self._static_quats + quats,
-        )
-        yield "/tf", transforms.SerializeToString()
-        for topic, position, quat in zip(self._pose_topics, positions, quats, strict=True):
-            yield topic, fg.pose_in_frame(log_time, position, quat).SerializeToString()
+        stamp = wire.message_field(1, wire.timestamp(log_time))
+        encoded = [
+            (wire.encode_doubles(position), wire.encode_doubles(quat))
+            for position, quat in zip(positions, quats, strict=True)
+        ]
+        moving = [
+            frames + _vector_and_quaternion(4, *pose)
+            for frames, pose in zip(self._ee_frames, encoded, strict=True)
+        ]
+        yield "/tf", encode_frame_transforms(stamp, self._static_transforms + moving)
+        for topic, pose in zip(self._pose_topics, encoded, strict=True):
+            yield (
+                topic,
+                stamp + _WORLD_FRAME_ID + wire.message_field(3, _vector_and_quaternion(1, *pose)),
+            )
 
     def _paths(self, state: RobotState, log_time: int) -> Iterator[tuple[str, bytes]]:
         if self._block_start is None:
