@@ -95,6 +95,25 @@ def keypoints(seed: int = 0) -> KeypointSet:
     return KeypointSet.from_points(*synthetic_posture(seed), method="typed")
 
 
+def open_writer(
+    path: Path,
+    *,
+    garment: str = "tight",
+    config: WriterConfig | None = None,
+    session_id: str | None = None,
+    created_ns: int | None = None,
+) -> SessionWriter:
+    """A :class:`SessionWriter` on ``path`` for the test trial and backend."""
+    return SessionWriter(
+        path,
+        session_id=session_id or path.stem,
+        trial=trial(garment),
+        backend=BACKEND,
+        origin=ClockOrigin(backend_time=0.0, unix_ns=created_ns or time.time_ns()),
+        config=config,
+    )
+
+
 def write_session(
     path: Path,
     n: int = 500,
@@ -110,13 +129,8 @@ def write_session(
 ) -> list[RobotState]:
     """Write a closed session file of ``n`` cycles; returns the states written."""
     states = make_states(n, seed)
-    writer = SessionWriter(
-        path,
-        session_id=session_id or path.stem,
-        trial=trial(garment),
-        backend=BACKEND,
-        origin=ClockOrigin(backend_time=0.0, unix_ns=created_ns or time.time_ns()),
-        config=config,
+    writer = open_writer(
+        path, garment=garment, config=config, session_id=session_id, created_ns=created_ns
     )
     writer.write_event(0.0, EventKind.START, "recording")
     for k, state in enumerate(states):

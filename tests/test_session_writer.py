@@ -27,6 +27,7 @@ from tests.session_files import (
     check_message_indexes,
     keypoints,
     make_states,
+    open_writer,
     trial,
     write_session,
 )
@@ -163,14 +164,7 @@ def test_each_chunk_close_is_one_write_and_nothing_reaches_the_file_between(
     tmp_path, monkeypatch, engine
 ):
     path = tmp_path / "s.mcap"
-    writer = SessionWriter(
-        path,
-        session_id="s",
-        trial=trial(),
-        backend=BACKEND,
-        origin=ClockOrigin(0.0, 10**18),
-        config=WriterConfig(engine=engine),
-    )
+    writer = open_writer(path, config=WriterConfig(engine=engine))
     writes = []
     write = os.write
     monkeypatch.setattr(
@@ -190,14 +184,9 @@ def test_each_chunk_close_is_one_write_and_nothing_reaches_the_file_between(
 
 def test_chunks_closed_by_size_inside_a_batch_keep_every_count(tmp_path):
     path = tmp_path / "s.mcap"
-    writer = SessionWriter(
-        path,
-        session_id="s",
-        trial=trial(),
-        backend=BACKEND,
-        origin=ClockOrigin(0.0, 10**18),
-        config=WriterConfig(chunk_size=4096),  # a chunk every six states or so
-    )
+    writer = open_writer(
+        path, config=WriterConfig(chunk_size=4096)
+    )  # a chunk every six states or so
     states = make_states(300)
     states = states[:100] + states[101:]  # one cycle lost: a 2 ms gap
     writer.write_states(states[:150])
