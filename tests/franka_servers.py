@@ -128,13 +128,18 @@ class IncompatibleServer:
     """A protocol-level server that rejects every libfranka client's version.
 
     It answers the Connect request (header ``<III`` command, id, size; payload ``<HH`` version,
-    UDP port) with status ``kIncompatibleLibraryVersion`` and ``server_version``.
+    UDP port) with status ``kIncompatibleLibraryVersion`` and ``server_version``. With
+    ``answer=False`` it reads the request and never answers, holding the connection open until
+    closed, as a robot whose one client slot is taken does.
     """
 
-    def __init__(self, host: str | None = None, server_version: int = 3) -> None:
+    def __init__(
+        self, host: str | None = None, server_version: int = 3, *, answer: bool = True
+    ) -> None:
         self.host = host or free_hosts(1, skip=3000)[0]
         host = self.host
         self.server_version = server_version
+        self.answer = answer
         self.requests: list[int] = []
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -157,6 +162,8 @@ class IncompatibleServer:
                     command, command_id, size = struct.unpack("<III", _recv(client, 12))
                     version, _udp_port = struct.unpack("<HH", _recv(client, size - 12)[:4])
                     self.requests.append(version)
+                    while not self.answer and self._running:
+                        time.sleep(0.05)
                     reply = struct.pack("<HH4x", 1, self.server_version)  # incompatible
                     client.sendall(
                         struct.pack("<III", command, command_id, 12 + len(reply)) + reply

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import time
 
 import numpy as np
 import pytest
@@ -169,6 +170,29 @@ def test_version_mismatch_and_unreachable_host_are_clear_errors():
         server.close()
     with pytest.raises(BackendError, match=f"cannot reach arm 'left' at {re.escape(nobody[0])}"):
         FrankaBackend(pair_config(nobody)).connect()
+
+
+def test_a_robot_that_never_answers_the_connect_is_a_clear_error_not_a_hang(monkeypatch):
+    """libfranka waits for the connect's answer without end; a robot whose one client slot is
+    taken accepts the connection and never answers. The connect gives up after
+    ``CONNECT_TIMEOUT`` and says what to do."""
+    from dresscapture.robots.franka import arm
+
+    monkeypatch.setattr(arm, "CONNECT_TIMEOUT", 1.5)
+    server = IncompatibleServer(answer=False)
+    other = free_hosts(1, skip=3600)
+    try:
+        start = time.monotonic()
+        with pytest.raises(BackendError) as caught:
+            FrankaBackend(pair_config((server.host, other[0]))).connect()
+        waited = time.monotonic() - start
+        assert server.requests, "the client never sent its connect request"
+    finally:
+        server.close()
+    text = str(caught.value)
+    assert text.startswith(f"arm 'left' at {server.host}: the robot accepted the connection")
+    assert "within 1.5 s" in text and "serving another client" in text
+    assert waited >= 1.5
 
 
 def test_pairing_keeps_its_offset_through_a_reader_late_for_a_tenth_of_a_second():

@@ -21,6 +21,7 @@ from dresscapture.replay.runner import robot_time_limit
 from dresscapture.replay.watch import closest_on_segments
 from dresscapture.robots.base import Gripper, Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
+from dresscapture.scheduling import raise_scheduling, restore_scheduling, scheduling
 from dresscapture.synthetic import seated_arm, synthetic_demonstrations
 from tests.franka_servers import (
     HANG_GUARD,
@@ -123,11 +124,19 @@ def test_zero_torque_guiding_streams_10_s_without_gaps(robot):
     # Keep what the check needs, not 10 000 state objects (as a recorder writes and drops them).
     seqs: list[int] = []
     last = first
-    while not seqs or seqs[-1] - seqs[0] < 10_000:
-        time.sleep(0.02)  # drained every 20 ms, as a recording loop does
-        states = robot.drain(timeout=0.1)
-        seqs += [s.seq for s in states]
-        last = states[-1] if states else last
+    # Drained as a recorder's capture loop drains: every 20 ms, at the backend's consumer
+    # priority (a consumer at normal priority that another process preempts while it holds the
+    # interpreter lock holds the realtime state readers up).
+    saved = scheduling()
+    raise_scheduling(robot.consumer_priority)
+    try:
+        while not seqs or seqs[-1] - seqs[0] < 10_000:
+            time.sleep(0.02)
+            states = robot.drain(timeout=0.1)
+            seqs += [s.seq for s in states]
+            last = states[-1] if states else last
+    finally:
+        restore_scheduling(saved)
     seq = np.array(seqs)
     gaps = np.diff(seq)
     coverage, largest = stream_bounds(robot, 0.95, 10)

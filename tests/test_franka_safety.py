@@ -34,6 +34,7 @@ from dresscapture.robots.franka.end_effector import (
     load_differences,
 )
 from dresscapture.robots.franka.messages import explain_connect, explain_motion
+from dresscapture.robots.franka.motions import axis_speed
 from dresscapture.robots.franka.robot_file import FORMAT_VERSION, load_robot_file, write_template
 from tests.franka_recording import RecordingSim, generator_output
 from tests.franka_servers import (
@@ -390,11 +391,18 @@ def test_true_speed_stays_under_the_cap_on_a_diagonal_the_generator_times(record
     speeds = steps / ((ms[ends[ok]] - ms[ok]) / 1000.0)
     peak = float(speeds.max())
     print(
-        f"true peak speed of the generator's commands {peak:.4f} m/s under a cap of {cap} m/s "
-        f"(per axis {cap / 3**0.5:.4f}); {ms.size} commands over {ms[-1] - ms[0]:.0f} robot ms, "
+        f"true peak speed of the generator's commands {peak:.9f} m/s under a cap of {cap} m/s "
+        f"(per axis {axis_speed(cap):.4f}); {ms.size} commands over {ms[-1] - ms[0]:.0f} robot ms, "
         f"{late} of them late"
     )
-    assert peak <= cap, f"true peak speed {peak:.4f} m/s exceeds the cap {cap} m/s"
+    at = int(np.argmax(speeds))
+    near = np.abs(commands[1:, 0] - ms[ok][at]) <= 2 * window
+    late_near = int(np.sum(commands[1:, 1][near] - commands[1:, 0][near] > 1))
+    assert peak <= cap, (
+        f"true peak speed {peak:.6f} m/s exceeds the cap {cap} m/s over the 10 ms from robot "
+        f"ms {ms[ok][at]:.0f} ({ms[ok][at] - ms[0]:.0f} ms into the move); {late_near} late "
+        f"commands within 20 ms of it, {late} in all"
+    )
     # The generator really ran all three axes at their limit (one axis alone gives cap/sqrt(3)).
     assert peak > 0.9 * cap
 
@@ -733,7 +741,13 @@ def test_a_grasped_garment_is_the_robots_payload_until_the_hand_opens(recording_
         robot = backend._arms[0].robot  # the robot's own report of its payload
 
         def payload() -> tuple[float, list[float]]:
+            # A state the robot sent after it took the last command: the newest one at hand
+            # when a command returned may have left before the robot applied it.
+            first = robot.state.time.to_msec()
             state = robot.state
+            while state.time.to_msec() < first + 2:
+                time.sleep(0.001)
+                state = robot.state
             return float(state.m_load), [round(float(v), 4) for v in state.F_x_Cload]
 
         assert payload() == (0.0, [0.0, 0.0, 0.0])
@@ -749,6 +763,35 @@ def test_a_grasped_garment_is_the_robots_payload_until_the_hand_opens(recording_
         assert payload() == (0.0, [0.0, 0.0, 0.0])
     with pytest.raises(BackendError, match=r"garment_load must be in 0\.\.2\.27 kg"):
         config(recording_pair.hosts, garment_load=2.5)
+
+
+@pytest.mark.franky_sim
+@pytest.mark.timeout(180)
+def test_a_pair_another_program_holds_is_refused_and_connects_once_it_let_go(recording_pair):
+    """A robot takes one client at a time; franky-sim answers the next one's connect only once
+    the first has closed, and libfranka waits for that answer without end. A second backend is
+    refused after ``CONNECT_TIMEOUT`` with what to do, the first goes on working, and the
+    connection given up is let go as soon as the robot answers it: the pair connects again."""
+    from dresscapture.robots.franka import arm
+
+    hosts = recording_pair.hosts
+    with FrankaBackend(config(hosts)) as first:
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(arm, "CONNECT_TIMEOUT", 3.0)
+            start = time.monotonic()
+            with pytest.raises(BackendError) as refused:
+                FrankaBackend(config(hosts)).connect()
+            waited = time.monotonic() - start
+        wait_robot_time(first, 0.1)  # the first backend's arms still deliver states
+    text = str(refused.value)
+    print(f"refused after {waited:.1f} s: {text}")
+    assert text.startswith(
+        f"arm 'left' at {hosts[0]}: the robot accepted the connection but did not answer "
+        "libfranka's connect within 3 s"
+    )
+    assert "serving another client" in text
+    with FrankaBackend(config(hosts)) as again:
+        wait_robot_time(again, 0.1)
 
 
 @pytest.mark.franky_sim

@@ -69,6 +69,13 @@ REPLAY_RESTARTS = 3
 _GRASP_SETTLE = 1.0
 _FINGERS_AT_REST = 0.001
 
+#: How long the connection to a robot or a hand may take, s. libfranka's connect is one request
+#: and its answer, which it awaits without end (``Network::tcpBlockingReceiveResponse``): a
+#: robot that accepts the connection and never answers (franky-sim while another client holds
+#: it; a control box busy with another client or still booting) would otherwise stop the
+#: program for good. The answer takes milliseconds.
+CONNECT_TIMEOUT = 20.0
+
 #: ``on_state(arm index, robot clock ms, state, wall time it was read in s)``.
 StateSink = Callable[[int, int, ArmState, float], None]
 FaultSink = Callable[[int, BackendError], None]
@@ -84,6 +91,44 @@ def import_franky() -> Any:
             f"or `pip install franky-control` ({error})"
         ) from error
     return franky
+
+
+class ConnectTimeout(TimeoutError):
+    """A robot or hand accepted the connection but did not answer libfranka's connect."""
+
+
+def open_within(open_: Callable[[], Any], what: str, host: str) -> Any:
+    """``open_()`` (a franky ``Robot`` or ``Gripper``) on a thread of its own, or
+    :class:`ConnectTimeout` after :data:`CONNECT_TIMEOUT` s. A connection that is made after
+    that is let go at once: the robot accepts one client at a time, and an abandoned one would
+    hold it."""
+    result: dict[str, Any] = {}
+    lock = threading.Lock()
+    done = threading.Event()
+
+    def run() -> None:
+        try:
+            value = open_()
+        except BaseException as error:  # handed to the caller
+            value, result["error"] = None, error
+        with lock:
+            if not result.get("abandoned"):
+                result["value"] = value
+            value = None  # an abandoned connection closes here
+            done.set()
+
+    threading.Thread(target=run, name=f"franka-connect-{what}-{host}", daemon=True).start()
+    if not done.wait(CONNECT_TIMEOUT):
+        with lock:
+            if not done.is_set():
+                result["abandoned"] = True
+                raise ConnectTimeout(
+                    f"the {what} accepted the connection but did not answer libfranka's "
+                    f"connect within {CONNECT_TIMEOUT:g} s"
+                )
+    if "error" in result:
+        raise result["error"]
+    return result["value"]
 
 
 class FrankaArm:
@@ -165,28 +210,27 @@ class FrankaArm:
         realtime = (
             franky.RealtimeConfig.Enforce if shared.realtime else franky.RealtimeConfig.Ignore
         )
-        policy = scheduling()
         try:
-            robot = franky.Robot(self.host, realtime_config=realtime)
+            # libfranka raises the thread that connects to realtime priority where it may: a
+            # thread of its own here, never the caller (the CLI or the app).
+            robot = open_within(
+                lambda: franky.Robot(self.host, realtime_config=realtime), "robot", self.host
+            )
         except Exception as error:
             raise messages.explain_connect(error, self.name, self.host) from error
-        finally:
-            # libfranka raises the *calling* thread to realtime priority where it may; only its
-            # own control thread should run there, not the caller (the CLI or the app).
-            restore_scheduling(policy)
         self.robot = robot
         self.collision = None
         try:
             self.apply_collision(shared.collision.hold)  # the idle robot holds its pose
             # Limits per axis, so that the true speed (acceleration, jerk) stays under each cap.
-            robot.translation_velocity_limit.set(motions.per_axis(shared.max_speed))
+            robot.translation_velocity_limit.set(motions.axis_speed(shared.max_speed))
             robot.translation_acceleration_limit.set(motions.per_axis(shared.max_acceleration))
             robot.translation_jerk_limit.set(motions.per_axis(shared.max_jerk))
             if self.config.guiding == "robot":
                 robot.set_guiding_mode([True] * 6, True)
             homed = True
             if self.config.gripper:
-                self.hand = franky.Gripper(self.host)
+                self.hand = open_within(lambda: franky.Gripper(self.host), "hand", self.host)
                 homed = not shared.home_hands or bool(self.hand.homing())
                 self.width = float(self.hand.width)
                 self.max_width = float(self.hand.max_width)

@@ -443,9 +443,9 @@ class FrankaBackend(Backend):
         self, path: TimedPath, ms: NDArray[np.int64], keep: NDArray[np.bool_], peak: float
     ) -> None:
         # The generator's per-axis limit for this motion: the plan's peak with 5 % to spare, at
-        # most the robot's per-axis limit (max_speed / sqrt(3)) — so the true speed never
-        # exceeds max_speed. A plan faster than that along one axis is slowed there, never sped.
-        axis_limit = motions.per_axis(self.config.max_speed)
+        # most the robot's per-axis limit (motions.axis_speed) — so the true speed stays under
+        # max_speed. A plan faster than that along one axis is slowed there, never sped up.
+        axis_limit = motions.axis_speed(self.config.max_speed)
         factor = float(np.clip(peak * 1.05 / axis_limit, 1e-3, 1.0))
         limit = 0.98 * factor * axis_limit  # waypoint velocities: within every axis' limit
         # A hold is a Cartesian motion: follow takes over from it; other motions end first.

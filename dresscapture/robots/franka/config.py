@@ -79,8 +79,9 @@ class FrankaConfig:
     simulated servers or a quick look at the state: without it the 1 kHz loop may miss cycles."""
     max_speed: float = HARD_MAX_SPEED
     """Cap on the end effector's true (Euclidean) speed, m/s (at most 0.25). franky's trajectory
-    generator limits x, y and z separately, so each axis gets ``max_speed / sqrt(3)``
-    (:func:`~dresscapture.robots.franka.motions.per_axis`)."""
+    generator limits x, y and z separately, so each axis gets 95 % of ``max_speed / sqrt(3)``
+    (:func:`~dresscapture.robots.franka.motions.axis_speed`: the rest is headroom for the
+    cycles a busy computer misses)."""
     max_acceleration: float = 2.0
     """Cap on the end effector's true acceleration, m/s^2 (per axis: divided by sqrt(3))."""
     max_jerk: float = 100.0

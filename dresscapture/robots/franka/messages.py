@@ -42,6 +42,12 @@ def explain_connect(error: BaseException, name: str, host: str) -> BackendError:
         )
     if kind == "RealtimeException":
         return explain_realtime(text, name, host)
+    if kind == "ConnectTimeout":
+        return BackendError(
+            f"arm {name!r} at {host}: {text}. It may be serving another client: close any "
+            "other program connected to it (another dresscapture, a ROS node, a libfranka "
+            "example), or wait until the robot has finished booting, then retry"
+        )
     if kind == "NetworkException" or isinstance(error, OSError):
         return BackendError(
             f"cannot reach arm {name!r} at {host}: {text}. Check the host in the robot file, "

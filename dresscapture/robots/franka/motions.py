@@ -34,10 +34,27 @@ FloatArray = NDArray[np.float64]
 AXES_PER_NORM = math.sqrt(3.0)
 
 
+#: The share of the speed cap that franky's generator is given. Where franky's control thread
+#: missed cycles it extrapolates its target (``PositionWaypointMotion::extrapolateMotion``): the
+#: position advances by the mean of the robot's desired velocity ``O_dP_EE_d``, which is not
+#: clipped to the limit, and the clipped next one. That velocity follows libfranka's low-pass
+#: filtered commands, which overshoot after a late command. With the per-axis limit at the full
+#: cap the generator's true speed reached 0.2503 m/s over 10 ms under a 0.25 m/s cap, with 9
+#: late commands within 20 ms of it (the simulated pair beside three busy processes, no realtime
+#: priority; tests/test_franka_safety.py, the diagonal move).
+SPEED_HEADROOM = 0.95
+
+
 def per_axis(norm_limit: float) -> float:
     """The per-axis limit under which no velocity (acceleration, jerk) is longer than
     ``norm_limit``, whatever its direction: ``norm_limit / sqrt(3)``."""
     return norm_limit / AXES_PER_NORM
+
+
+def axis_speed(cap: float) -> float:
+    """The generator's per-axis speed limit under the true speed ``cap``: its share
+    (:data:`SPEED_HEADROOM`) divided among the axes (:func:`per_axis`)."""
+    return per_axis(SPEED_HEADROOM * cap)
 
 
 def hold(franky: Any, pose: FloatArray) -> Any:
