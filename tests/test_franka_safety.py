@@ -14,6 +14,7 @@ import resource
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -24,6 +25,7 @@ from dresscapture.errors import BackendError
 from dresscapture.kinematics import ArmKinematics
 from dresscapture.robots.base import Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
+from dresscapture.robots.franka.arm import STOP_TIMEOUT
 from dresscapture.robots.franka.collision import CollisionBehavior, CollisionThresholds
 from dresscapture.robots.franka.end_effector import (
     EndEffector,
@@ -39,6 +41,7 @@ from dresscapture.robots.franka.robot_file import FORMAT_VERSION, load_robot_fil
 from tests.franka_recording import RecordingSim, generator_output
 from tests.franka_servers import (
     HANG_GUARD,
+    NO_PROGRESS,
     STALL_TIMEOUT,
     base_pose,
     move_arm,
@@ -792,6 +795,60 @@ def test_a_pair_another_program_holds_is_refused_and_connects_once_it_let_go(rec
     assert "serving another client" in text
     with FrankaBackend(config(hosts)) as again:
         wait_robot_time(again, 0.1)
+
+
+@pytest.mark.franky_sim
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("reader", ["stuck", "failing"])
+def test_a_state_reader_that_stops_halts_both_arms_its_own_too(recording_pair, reader):
+    """Arm 1's state reader stops handing on states while its robot keeps running the hold:
+    stuck in this program (``program_stall`` later the consumer's check finds it) or failing
+    with an exception (at once). Nothing would watch that arm's motion, so it is a fault of the
+    program, not a lost robot, and both arms are halted — the stalled one too."""
+    with FrankaBackend(config(recording_pair.hosts)) as backend:
+        left, right = backend._arms
+        backend.set_mode(Mode.HOLD)
+        wait_still(backend, 0)
+        release = threading.Event()
+
+        def broken(ms, state) -> None:
+            if reader == "failing":
+                raise RuntimeError("a bug in the reader")
+            release.wait()
+
+        left._hand_on = broken  # the reader's hand-over, from its next fresh state on
+        try:
+            start = time.monotonic()
+            with pytest.raises(BackendError) as caught:
+                while time.monotonic() - start < 30.0:
+                    backend.drain(timeout=0.05)
+            took = time.monotonic() - start
+            text = str(caught.value)
+            print(f"{reader} reader: fault after {took:.2f} s: {text}")
+            assert text.startswith(
+                f"this computer stopped reading the state of arm 'left' at {left.host} ("
+            )
+            assert "the program stalled, not the robot; both arms were stopped" in text
+            if reader == "failing":
+                assert "its state reader failed: RuntimeError: a bug in the reader" in text
+            else:
+                assert took >= backend.program_stall
+            # Both motions end: the stalled arm's robot holds no motion of ours any more. The
+            # fault is recorded before the arms are halted (a failing reader halts them from its
+            # own thread), each halt within its stop motion's and robot.stop()'s timeouts.
+            deadline = time.monotonic() + 2 * STOP_TIMEOUT + NO_PROGRESS
+            while any(arm.in_motion.is_set() or arm.robot.is_in_control for arm in (left, right)):
+                assert time.monotonic() < deadline, "an arm still runs its motion"
+                time.sleep(0.01)
+            assert [arm.last_stop_motion for arm in (left, right)] == ["CartesianStopMotion"] * 2
+        finally:
+            release.set()
+            del left._hand_on
+        # Recovery reconnects (the reader stopped), and the pair holds again.
+        backend.recover()
+        backend.set_mode(Mode.HOLD)
+        wait_robot_time(backend, 0.1)
+        assert backend.fault is None and all(arm.in_motion.is_set() for arm in (left, right))
 
 
 @pytest.mark.franky_sim

@@ -12,7 +12,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -78,7 +78,13 @@ CONNECT_TIMEOUT = 20.0
 
 #: ``on_state(arm index, robot clock ms, state, wall time it was read in s)``.
 StateSink = Callable[[int, int, ArmState, float], None]
-FaultSink = Callable[[int, BackendError], None]
+
+
+class FaultSink(Protocol):
+    """``on_fault(arm index, error, robot_alive=...)``: ``robot_alive`` when the robot still
+    runs its motion (this program, not the robot, failed)."""
+
+    def __call__(self, index: int, error: BackendError, *, robot_alive: bool = False) -> None: ...
 
 
 def import_franky() -> Any:
@@ -326,10 +332,14 @@ class FrankaArm:
             ms = int(state.time.to_msec())
             fresh = ms != self.last_ms
             if fresh:
-                self.last_ms = ms
-                self.last_state_wall = time.monotonic()
-                self.latest = self._convert(state)
-                self._on_state(self.index, ms, self.latest, self.last_state_wall)
+                try:
+                    self._hand_on(ms, state)
+                except Exception as error:  # a bug here must not leave the arm unwatched
+                    _log.exception("the state reader of arm %r failed", self.name)
+                    cause = f"its state reader failed: {type(error).__name__}: {error}"
+                    stalled = messages.explain_stalled(self.name, self.host, cause)
+                    self._on_fault(self.index, stalled, robot_alive=True)
+                    return
             now = time.monotonic()
             if not fresh and now - self.last_state_wall > stall:
                 # The reader kept asking but the robot clock stood still: the robot is gone.
@@ -341,6 +351,13 @@ class FrankaArm:
                 self._poll_motion()
             # The next state is due a control cycle after a fresh one.
             time.sleep(_FRESH_PAUSE if fresh else _READ_PAUSE)
+
+    def _hand_on(self, ms: int, state: Any) -> None:
+        """Convert a fresh state and hand it to the backend."""
+        self.last_ms = ms
+        self.last_state_wall = time.monotonic()
+        self.latest = self._convert(state)
+        self._on_state(self.index, ms, self.latest, self.last_state_wall)
 
     def waiting_on_robot(self, now: float) -> float:
         """How long the reader has been inside franky's state call, s (0 when outside it)."""

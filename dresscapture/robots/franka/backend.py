@@ -97,6 +97,8 @@ class FrankaBackend(Backend):
         self._pairing = self._new_pairing()
         self._newest_state: RobotState | None = None
         self._fault: BackendError | None = None
+        self._reconnect = False
+        """Whether recovering from the fault takes a new connection (the readers stopped)."""
         self._follow_arms: tuple[int, ...] = ()
         self._follow_end_seq = 0
         self._follow_ends: dict[int, np.ndarray] = {}
@@ -219,25 +221,32 @@ class FrankaBackend(Backend):
             if len(self._buffer) >= _NOTIFY_BATCH:
                 self._ready.notify_all()
 
-    def _on_fault(self, index: int, error: BackendError) -> None:
-        """Record the first fault (arm ``index``'s) and halt every other arm."""
+    def _on_fault(self, index: int, error: BackendError, *, robot_alive: bool = False) -> None:
+        """Record the first fault (arm ``index``'s) and halt every other arm — and arm
+        ``index`` too when its robot is still there (``robot_alive``: this program stalled)."""
         with self._ready:
             first = self._fault is None
             if first:
                 self._fault = error
+                self._reconnect = robot_alive
             self._ready.notify_all()
         if not first:
             return
         _log.error("%s", error)
-        # Halt every other arm, ramped down; the faulty one has already stopped: a reflex or
-        # a robot error stops it, and a robot whose connection is lost stops itself when its
-        # control loop misses commands (libfranka's communication_constraints_violation).
-        for arm in self._arms:
-            if arm.index != index and arm.in_motion.is_set():
+        # Halt every other arm, ramped down. A faulty robot has already stopped: a reflex or a
+        # robot error stops it, and a robot whose connection is lost stops itself when its
+        # control loop misses commands (libfranka's communication_constraints_violation). One
+        # whose state this program stopped reading is still running its motion: it is halted
+        # last, after the arms that are watched.
+        halted = [arm for arm in self._arms if arm.index != index]
+        if robot_alive:
+            halted.append(self._arms[index])
+        for arm in halted:
+            if arm.in_motion.is_set():
                 try:
                     arm.halt()
                 except BackendError:
-                    _log.exception("stopping arm %r after a fault on another arm failed", arm.name)
+                    _log.exception("stopping arm %r after a fault failed", arm.name)
         self._modes = [Mode.IDLE] * N_ARMS
 
     def _check_fresh(self) -> None:
@@ -263,6 +272,22 @@ class FrankaBackend(Backend):
                 detail = f"no new state for {silent * 1000:.0f} ms"
                 self._on_fault(arm.index, messages.explain_lost(arm.name, arm.host, detail))
                 return
+            if silent > self.program_stall:
+                # Outside franky's call all that time: the reader, not the robot, stopped.
+                detail = f"no state handed on for {silent * 1000:.0f} ms"
+                error = messages.explain_stalled(arm.name, arm.host, detail)
+                self._on_fault(arm.index, error, robot_alive=True)
+                return
+
+    @property
+    def program_stall(self) -> float:
+        """How long an arm's reader may hand on no state while it is not waiting on the robot
+        before this program counts as stalled (a reader that died, a computer too busy to run
+        it), s: 1.5 times ``stall_timeout`` — before the pairing repeats that arm's last state
+        (after twice ``stall_timeout`` of the reference arm's clock, which runs at most at real
+        time), so no guard judges a stale state. The robot is then still running its motion
+        with nothing watching it, so every arm is halted, that one too."""
+        return 1.5 * self.config.stall_timeout
 
     def read_state(self) -> RobotState:
         self.require_connected()
@@ -535,7 +560,8 @@ class FrankaBackend(Backend):
         with self._lock:
             fault, self._fault = self._fault, None
         lost = fault is not None and "lost the connection" in str(fault)
-        if lost:
+        if lost or self._reconnect:
+            self._reconnect = False
             self.close()
             self.connect()
             return

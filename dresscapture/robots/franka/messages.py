@@ -112,6 +112,17 @@ def explain_lost(name: str, host: str, detail: str) -> BackendError:
     )
 
 
+def explain_stalled(name: str, host: str, detail: str) -> BackendError:
+    """This program stopped reading arm ``name``'s state (its reader died or did not run) while
+    the robot was still answering: a stall of the computer, not of the robot."""
+    return BackendError(
+        f"this computer stopped reading the state of arm {name!r} at {host} ({detail}) while "
+        "the robot was still there: the program stalled, not the robot; both arms were "
+        "stopped. Close what else loads the computer (see the real-time set-up in "
+        "docs/real-arms.md), then run `dresscapture robot recover` to reconnect"
+    )
+
+
 def is_preemption(error: BaseException) -> bool:
     """True for the exception libfranka raises when a motion was stopped by ``stop()``.
 
