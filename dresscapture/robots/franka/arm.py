@@ -106,8 +106,7 @@ class ConnectTimeout(TimeoutError):
 def open_within(open_: Callable[[], Any], what: str, host: str) -> Any:
     """``open_()`` (a franky ``Robot`` or ``Gripper``) on a thread of its own, or
     :class:`ConnectTimeout` after :data:`CONNECT_TIMEOUT` s. A connection that is made after
-    that is let go at once: the robot accepts one client at a time, and an abandoned one would
-    hold it."""
+    that is let go at once: a robot serving one client at a time would be held by it."""
     result: dict[str, Any] = {}
     lock = threading.Lock()
     done = threading.Event()

@@ -151,6 +151,7 @@ class FrankaBackend(Backend):
         if self._connected:
             return
         self._fault = None
+        self._reconnect = False
         self._buffer.clear()
         self._pairing = self._new_pairing()
         self._newest_state = None
