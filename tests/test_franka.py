@@ -18,6 +18,7 @@ from dresscapture.calibration import (
 from dresscapture.errors import BackendError
 from dresscapture.robots.base import ArmState
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
+from dresscapture.robots.franka.config import GUIDING_DAMPING, LIBFRANKA_EXAMPLE_DAMPING
 from dresscapture.robots.franka.messages import ended_by_stop, is_preemption
 from dresscapture.robots.franka.motions import waypoint_samples
 from dresscapture.robots.franka.pairing import StatePairing
@@ -213,3 +214,34 @@ def test_pairing_keeps_its_offset_through_a_reader_late_for_a_tenth_of_a_second(
     offsets = {ms - picked[ms] for ms in picked if ms >= 600 and not 1500 <= ms < 1700}
     # One offset throughout: the true 7 cycles, biased by one cycle by the arrival order.
     assert len(offsets) == 1 and offsets <= {7, 8}, offsets
+
+
+def test_guiding_damping_is_written_by_init_and_checked_against_libfranka(tmp_path):
+    path = write_template(tmp_path / "robots.json", ("10.0.0.2", "10.0.1.2"))
+    doc = json.loads(path.read_text())
+    assert doc["guiding_damping"] == list(GUIDING_DAMPING)
+    loaded = load_robot_file(path, require_calibration=False)
+    assert loaded.config.guiding_damping == GUIDING_DAMPING
+    assert not any("guiding_damping" in note for note in loaded.notes)
+    # Edited: what the file says is what guides; all zeros float the arm.
+    doc["guiding_damping"] = [0.0] * 7
+    path.write_text(json.dumps(doc))
+    assert load_robot_file(path, require_calibration=False).config.guiding_damping == (0.0,) * 7
+    # A file from before the setting guides with the default, and says so.
+    del doc["guiding_damping"]
+    path.write_text(json.dumps(doc))
+    older = load_robot_file(path, require_calibration=False)
+    assert older.config.guiding_damping == GUIDING_DAMPING
+    assert any("guiding_damping" in note for note in older.notes)
+    above = list(LIBFRANKA_EXAMPLE_DAMPING)
+    above[6] += 1.0
+    for bad, match in (
+        ([-1.0] + [0.0] * 6, "between 0 and"),
+        (above, "between 0 and"),
+        ([1.0] * 6, "seven numbers"),
+        ([float("nan")] * 7, "seven numbers"),
+    ):
+        doc["guiding_damping"] = bad
+        path.write_text(json.dumps(doc))
+        with pytest.raises(BackendError, match=match):
+            load_robot_file(path, require_calibration=False)

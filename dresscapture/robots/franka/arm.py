@@ -618,9 +618,11 @@ class FrankaArm:
             self._franky, np.linalg.inv(self.config.base_pose) @ self.latest.ee_pose
         )
 
-    def zero_torque_motion(self, lower: FloatArray, upper: FloatArray) -> Any:
-        """Zero torque with soft joint-limit repulsion (see :func:`motions.zero_torque`)."""
-        return motions.zero_torque(self._franky, lower, upper)
+    def guiding_motion(self, damping: FloatArray, lower: FloatArray, upper: FloatArray) -> Any:
+        """Damped zero torque with soft joint-limit repulsion (see :func:`motions.guiding`)."""
+        if self.latest is None:
+            raise BackendError(f"arm {self.name!r} has delivered no state yet")
+        return motions.guiding(self._franky, self.latest.q, damping, lower, upper)
 
     def waypoint_motion(
         self, times_ms: NDArray[np.int64], poses: FloatArray, velocities: FloatArray, factor: float

@@ -369,7 +369,11 @@ class FrankaBackend(Backend):
             arm.apply_collision(collision.guiding if mode is Mode.GUIDING else collision.hold)
             arm.apply_load()
             if mode is Mode.GUIDING and arm.config.guiding == "zero-torque":
-                arm.start(arm.zero_torque_motion(self._kin.lower, self._kin.upper))
+                arm.start(
+                    arm.guiding_motion(
+                        np.array(self.config.guiding_damping), self._kin.lower, self._kin.upper
+                    )
+                )
             # "robot" guiding: no FCI motion; the operator guides with the flange buttons.
             elif mode is Mode.HOLD:
                 arm.start_hold()

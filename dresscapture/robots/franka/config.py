@@ -29,6 +29,18 @@ Guiding = Literal["zero-torque", "robot"]
 #: The FR3's rated payload, kg, end effector included (Franka Research 3 datasheet, "Payload").
 FR3_PAYLOAD = 3.0
 
+#: The joint damping of libfranka's joint impedance example, N m s/rad per joint
+#: (``examples/joint_impedance_control.cpp``, ``d_gains``): the damping Franka ships as running
+#: on the FR3 in its 1 kHz torque loop, the most :attr:`FrankaConfig.guiding_damping` may ask.
+LIBFRANKA_EXAMPLE_DAMPING = (50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 15.0)
+#: Guiding's default joint damping, N m s/rad: a tenth of :data:`LIBFRANKA_EXAMPLE_DAMPING`.
+#: Moving the arm by hand at 0.5 rad/s, the operator feels 2.5 N m about each of joints 1–4
+#: (about 5 N at the hand half a metre out); a released arm slows with a time constant of the
+#: link's inertia over its damping instead of floating on, and a residual torque the gravity
+#: model leaves (the garment's weight before its load is set, say) drifts it at only its size
+#: over the damping: 0.1 rad/s for 0.5 N m on a shoulder joint.
+GUIDING_DAMPING = tuple(d / 10 for d in LIBFRANKA_EXAMPLE_DAMPING)
+
 
 @dataclass(frozen=True)
 class FrankaArmConfig:
@@ -137,6 +149,12 @@ class FrankaConfig:
     """The touching point of the tool used for keypoints and calibration, in the end-effector
     frame, m (the robot file's ``tool_offset``): every keypoint the arms touch, in the CLI and in
     the app, is taken there (:attr:`FrankaBackend.tool_offset`)."""
+    guiding_damping: tuple[float, ...] = GUIDING_DAMPING
+    """Joint damping while guiding (``"zero-torque"`` arms), N m s/rad per joint: the robot adds
+    ``-guiding_damping * dq`` to the zero torque on top of its gravity compensation, in franky's
+    1 kHz loop, so that a released arm comes to rest instead of drifting. All zeros: no damping
+    (the arm floats). At most libfranka's example damping (:data:`LIBFRANKA_EXAMPLE_DAMPING`);
+    the default is a tenth of it (:data:`GUIDING_DAMPING`)."""
     home_hands: bool = False
     """Home each hand at connect before its stroke is checked (the fingers close and open
     fully, so only with nothing and no one between them: ``robot check --home``). Off, the
@@ -173,6 +191,18 @@ class FrankaConfig:
                 f"tool_offset must be three numbers in metres, got {self.tool_offset}"
             )
         object.__setattr__(self, "tool_offset", tuple(float(v) for v in offset))
+        damping = np.asarray(self.guiding_damping, dtype=np.float64)
+        most = np.array(LIBFRANKA_EXAMPLE_DAMPING)
+        if damping.shape != (7,) or not np.all(np.isfinite(damping)):
+            raise BackendError(
+                f"guiding_damping must be seven numbers in N m s/rad, got {self.guiding_damping}"
+            )
+        if np.any(damping < 0) or np.any(damping > most):
+            raise BackendError(
+                f"guiding_damping must be between 0 and libfranka's example damping "
+                f"{list(most)} N m s/rad per joint, got {damping.tolist()}"
+            )
+        object.__setattr__(self, "guiding_damping", tuple(float(v) for v in damping))
         if not (0 <= self.reader_priority <= 98):
             raise BackendError(f"reader_priority must be in 0..98, got {self.reader_priority}")
         if not (1 <= self.waypoint_period_ms <= 1000):

@@ -4,8 +4,8 @@ All targets are in the arm's base frame (franky's ``O_T_EE``); every motion runs
 control loop.
 
 * :func:`hold` — keep the current pose (Cartesian impedance, never finishes by itself).
-* :func:`zero_torque` — kinesthetic teaching: zero torque on top of the robot's gravity
-  compensation, soft repulsion near the joint limits.
+* :func:`guiding` — kinesthetic teaching: zero torque on top of the robot's gravity
+  compensation, joint damping, soft repulsion near the joint limits.
 * :func:`joint_waypoints` — a replay: the plan's checked joint positions with their velocities
   and arrival times, jerk-limited by Ruckig under per-joint velocity limits; holds the last
   waypoint when done. The robot runs the joint trajectory the replay's checks ran on.
@@ -64,13 +64,30 @@ def hold(franky: Any, pose: FloatArray) -> Any:
     )
 
 
-def zero_torque(franky: Any, lower: FloatArray, upper: FloatArray) -> Any:
-    """Zero torque on top of gravity compensation; repulsion near ``lower``/``upper`` (7,) rad."""
-    return franky.SimpleTorqueMotion(
-        initial_torque=np.zeros(7),
-        signal_timeout=None,
-        lower_joint_limits=np.asarray(lower, dtype=np.float64),
-        upper_joint_limits=np.asarray(upper, dtype=np.float64),
+def guiding(
+    franky: Any, q: FloatArray, damping: FloatArray, lower: FloatArray, upper: FloatArray
+) -> Any:
+    """Guiding from joint positions ``q`` (7,): zero torque on top of gravity compensation, less
+    ``damping`` (7,) N m s/rad times the joint velocities; repulsion near ``lower``/``upper``
+    (7,) rad.
+
+    With damping, franky's joint impedance controller without stiffness (``JointImpedanceMotion``:
+    its torque ``-damping * dq`` computed at 1 kHz in the control loop, no spring to ``q``); with
+    all zeros, a zero-torque motion. Neither finishes by itself.
+    """
+    limits = {
+        "lower_joint_limits": np.asarray(lower, dtype=np.float64),
+        "upper_joint_limits": np.asarray(upper, dtype=np.float64),
+    }
+    damping = np.asarray(damping, dtype=np.float64)
+    if not np.any(damping):
+        return franky.SimpleTorqueMotion(initial_torque=np.zeros(7), signal_timeout=None, **limits)
+    return franky.JointImpedanceMotion(
+        target=np.asarray(q, dtype=np.float64),
+        stiffness=np.zeros(7),
+        damping=damping,
+        compensate_coriolis=False,  # as zero torque: only the damping is added
+        **limits,
     )
 
 

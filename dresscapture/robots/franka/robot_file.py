@@ -11,6 +11,7 @@ A small JSON file written by hand (``dresscapture robot init`` writes a template
       "calibration": "calibration.json",
       "realtime": true,
       "tool_offset": [0.0, 0.0, 0.0],
+      "guiding_damping": [5.0, 5.0, 5.0, 5.0, 3.0, 2.5, 1.5],
       "collision": {
         "hold": {"torque_lower": [20, 20, 18, 18, 16, 14, 12], "torque_upper": [...],
                  "force_lower": [20, 20, 20, 25, 25, 25], "force_upper": [...]},
@@ -27,8 +28,10 @@ A small JSON file written by hand (``dresscapture robot init`` writes a template
     }
 
 ``calibration`` is relative to the robot file; ``tool_offset`` is the touching point of the tool
-used for keypoints and calibration, in the end-effector frame, metres; ``collision`` holds the
-reflexes' thresholds per mode, written out in full by ``robot init``
+used for keypoints and calibration, in the end-effector frame, metres; ``guiding_damping`` the
+joint damping of zero-torque guiding, N m s/rad per joint (a file without it guides with the
+default, :data:`~dresscapture.robots.franka.config.GUIDING_DAMPING`, and a note); ``collision``
+holds the reflexes' thresholds per mode, written out in full by ``robot init``
 (:mod:`~dresscapture.robots.franka.collision`); ``end_effector`` is what each arm must report as
 mounted at connect, with tolerances (:mod:`~dresscapture.robots.franka.end_effector`). Format
 version 1 had no ``collision`` section, versions 1 and 2 no ``end_effector``: such a file loads
@@ -51,7 +54,7 @@ from numpy.typing import NDArray
 from dresscapture.calibration import CalibrationError, load_calibration
 from dresscapture.errors import BackendError
 from dresscapture.robots.franka.collision import CollisionThresholds
-from dresscapture.robots.franka.config import FrankaArmConfig, FrankaConfig
+from dresscapture.robots.franka.config import GUIDING_DAMPING, FrankaArmConfig, FrankaConfig
 from dresscapture.robots.franka.end_effector import EndEffector
 
 FORMAT = "dresscapture.robots"
@@ -107,6 +110,7 @@ def template(hosts: tuple[str, str] = ("172.16.0.2", "172.16.1.2")) -> dict[str,
         "realtime": True,
         "tool_offset": [0.0, 0.0, 0.0],
         "garment_load": 0.0,
+        "guiding_damping": list(GUIDING_DAMPING),
         "collision": CollisionThresholds().as_dict(),
         "end_effector": EndEffector().as_dict(),
     }
@@ -172,6 +176,12 @@ def load_robot_file(path: str | os.PathLike[str], *, require_calibration: bool =
         "connect (0.73 kg, centre of mass (-0.01, 0, 0.03) m, TCP 0.1034 m from the flange "
         "turned -45°, stroke 80 mm). To expect another tool",
     )  # fmt: skip
+    if "guiding_damping" not in document:
+        notes.append(
+            f"{source} sets no guiding_damping: zero-torque guiding damps each joint with the "
+            f"default {list(GUIDING_DAMPING)} N m s/rad (a tenth of libfranka's joint impedance "
+            'example); set "guiding_damping" to choose (all zeros: none)'
+        )
     calibration_path = source.parent / str(document.get("calibration", "calibration.json"))
     arms = document.get("arms")
     if not isinstance(arms, list):
