@@ -4,6 +4,7 @@ state pairing, waypoint thinning, and connection errors through the real binding
 from __future__ import annotations
 
 import json
+import os
 import re
 import time
 
@@ -245,3 +246,46 @@ def test_guiding_damping_is_written_by_init_and_checked_against_libfranka(tmp_pa
         path.write_text(json.dumps(doc))
         with pytest.raises(BackendError, match=match):
             load_robot_file(path, require_calibration=False)
+
+
+def test_an_arm_another_process_holds_is_named_and_free_once_it_is_killed(tmp_path, monkeypatch):
+    import signal
+    import subprocess
+    import sys
+
+    from dresscapture.robots.franka.hostlock import ArmInUse, HostLock
+
+    monkeypatch.setenv("DRESSCAPTURE_LOCK_DIR", str(tmp_path / "locks"))
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time\n"
+            "from dresscapture.robots.franka.hostlock import HostLock\n"
+            "HostLock('172.16.0.2').acquire('arm 1')\n"
+            "print('held', flush=True)\n"
+            "time.sleep(600)\n",
+        ],
+        stdout=subprocess.PIPE,
+        env={**os.environ, "DRESSCAPTURE_LOCK_DIR": str(tmp_path / "locks")},
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline() == b"held\n"
+        lock = HostLock("172.16.0.2")
+        with pytest.raises(ArmInUse, match=rf"arm 1 is held .*\(process {holder.pid}, `-c`"):
+            lock.acquire("arm 1")
+        HostLock("172.16.1.2").acquire("arm 2")  # the other arm is free
+        holder.send_signal(signal.SIGKILL)  # however the holder ends, the kernel lets go
+        holder.wait(timeout=30)
+        lock.acquire("arm 1")
+        with pytest.raises(ArmInUse, match=rf"process {os.getpid()}"):
+            HostLock("172.16.0.2").acquire("arm 1")  # a second connection in this process
+        lock.release()
+        HostLock("172.16.0.2").acquire("arm 1")
+    finally:
+        holder.kill()
+        holder.wait(timeout=30)
+    (tmp_path / "file").write_text("")
+    monkeypatch.setenv("DRESSCAPTURE_LOCK_DIR", str(tmp_path / "file" / "locks"))
+    with pytest.raises(BackendError, match="DRESSCAPTURE_LOCK_DIR to a writable directory"):
+        HostLock("172.16.0.2").acquire("arm 1")

@@ -23,6 +23,7 @@ from dresscapture.robots.franka import messages, motions
 from dresscapture.robots.franka.collision import CollisionBehavior
 from dresscapture.robots.franka.config import FrankaArmConfig, FrankaConfig
 from dresscapture.robots.franka.end_effector import ReportedLoad, check_load, check_stroke
+from dresscapture.robots.franka.hostlock import HostLock
 from dresscapture.robots.franka.scheduling import (
     CONTROL_PRIORITY,
     raise_scheduling,
@@ -164,6 +165,7 @@ class FrankaArm:
         """When the reader entered franky's state call (monotonic s), 0 while outside it: a
         reader inside it for long waits on the robot, not on this process."""
         self.latest: ArmState | None = None
+        self.host_lock = HostLock(config.host)
         self.reader_realtime: bool | None = None
         """Whether the state reader got realtime priority (None before it started): without
         it a busy computer makes it miss control cycles (see the real-time set-up)."""
@@ -212,6 +214,8 @@ class FrankaArm:
         """Connect robot and hand, configure limits, start the reader threads."""
         franky = self._franky = import_franky()
         shared = self.shared
+        # Another dresscapture program holding the arm is named at once, not after a timeout.
+        self.host_lock.acquire(f"arm {self.index + 1} ({self.name!r} at {self.host})")
         realtime = (
             franky.RealtimeConfig.Enforce if shared.realtime else franky.RealtimeConfig.Ignore
         )
@@ -222,6 +226,7 @@ class FrankaArm:
                 lambda: franky.Robot(self.host, realtime_config=realtime), "robot", self.host
             )
         except Exception as error:
+            self.host_lock.release()
             raise messages.explain_connect(error, self.name, self.host) from error
         self.robot = robot
         self.collision = None
@@ -295,6 +300,7 @@ class FrankaArm:
         # franky's destructors stop a running motion and join its control thread.
         self.robot = None
         self.hand = None
+        self.host_lock.release()
 
     # -- state --------------------------------------------------------------------------------
 
