@@ -770,24 +770,42 @@ def test_a_grasped_garment_is_the_robots_payload_until_the_hand_opens(recording_
 
 @pytest.mark.franky_sim
 @pytest.mark.timeout(180)
-def test_a_pair_another_program_holds_is_refused_and_connects_once_it_let_go(recording_pair):
+def test_a_pair_another_program_holds_is_refused_and_connects_once_it_let_go(
+    recording_pair, tmp_path
+):
     """A robot takes one client at a time; franky-sim answers the next one's connect only once
-    the first has closed, and libfranka waits for that answer without end. A second backend is
-    refused after ``CONNECT_TIMEOUT`` with what to do, the first goes on working, and the
-    connection given up is let go as soon as the robot answers it: the pair connects again."""
+    the first has closed, and libfranka waits for that answer without end. Another dresscapture
+    program is refused at once, named by the arm's lock file; a program that takes no lock (here
+    a backend with a lock directory of its own) after ``CONNECT_TIMEOUT``, with what to do. The
+    first goes on working, and the connection given up is let go as soon as the robot answers
+    it: the pair connects again."""
     from dresscapture.robots.franka import arm
+    from dresscapture.robots.franka.hostlock import ArmInUse
 
     hosts = recording_pair.hosts
     with FrankaBackend(config(hosts)) as first:
+        start = time.monotonic()
+        with pytest.raises(ArmInUse) as in_use:
+            FrankaBackend(config(hosts)).connect()
+        named_after = time.monotonic() - start
         with pytest.MonkeyPatch.context() as patch:
             patch.setattr(arm, "CONNECT_TIMEOUT", 3.0)
+            patch.setenv("DRESSCAPTURE_LOCK_DIR", str(tmp_path))
             start = time.monotonic()
             with pytest.raises(BackendError) as refused:
                 FrankaBackend(config(hosts)).connect()
             waited = time.monotonic() - start
         wait_robot_time(first, 0.1)  # the first backend's arms still deliver states
+    print(f"named after {named_after:.2f} s: {in_use.value}")
+    assert named_after < arm.CONNECT_TIMEOUT  # refused at once, not left to the timeout
+    assert str(in_use.value).startswith(
+        f"arm 1 ('left' at {hosts[0]}) is held by another dresscapture program on this "
+        f"computer (process {os.getpid()}, "
+    )
+    assert "Recover arms" in str(in_use.value)
     text = str(refused.value)
     print(f"refused after {waited:.1f} s: {text}")
+    assert waited >= 3.0
     assert text.startswith(
         f"arm 'left' at {hosts[0]}: the robot accepted the connection but did not answer "
         "libfranka's connect within 3 s"
@@ -849,6 +867,68 @@ def test_a_state_reader_that_stops_halts_both_arms_its_own_too(recording_pair, r
         backend.set_mode(Mode.HOLD)
         wait_robot_time(backend, 0.1)
         assert backend.fault is None and all(arm.in_motion.is_set() for arm in (left, right))
+
+
+@pytest.mark.franky_sim
+@pytest.mark.timeout(180)
+def test_a_stall_of_the_whole_program_during_a_replay_freezes_it_and_stops_both_arms(
+    recording_pair,
+):
+    """Nothing in this process runs for 1.5 s in the middle of a replay (0.15 m at 5 cm/s) — a
+    call that holds the interpreter lock (libc's usleep through ``ctypes.PyDLL``): no state
+    reader, no consumer check, only franky's C++ loops running the replay on. The watchdog
+    process freezes the program once the replay has gone ``watchdog_timeout`` unwatched (a real
+    FR3 then stops the motion: its commands stop); once the program runs again, the fault says
+    so and both arms are halted, long before the path's end."""
+    import ctypes
+
+    from dresscapture.errors import SafetyError
+    from dresscapture.replay import SafetyLimits, plan_replay
+
+    cap = 0.05
+    with FrankaBackend(config(recording_pair.hosts, max_speed=cap)) as backend:
+        backend.set_mode(Mode.HOLD)
+        start = wait_still(backend, 0)
+        state = backend.read_state()
+        limits = SafetyLimits(speed_cap=cap, planning_fraction=0.96, acceleration=1.0, jerk=10.0)
+        for direction in np.array([[-1.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0]]):
+            line = start + np.linspace(0.0, 0.15, 100)[:, None] * direction
+            try:
+                plan = plan_replay(line[None], state, backend.info.arms, limits, arms=(0,))
+                break
+            except SafetyError:
+                continue
+        else:
+            pytest.fail(f"no 0.15 m line from {start.round(3).tolist()} is reachable")
+        backend.follow(plan.path)
+        wait_robot_time(backend, 0.3)
+        began = time.monotonic()
+        ctypes.PyDLL(None).usleep(1_500_000)
+        stalled = time.monotonic() - began
+        with pytest.raises(BackendError) as caught:
+            while time.monotonic() - began < 30.0:
+                backend.drain(timeout=0.05)
+        text = str(caught.value)
+        left, right = backend._arms
+        deadline = time.monotonic() + 2 * STOP_TIMEOUT + NO_PROGRESS
+        while any(arm.in_motion.is_set() or arm.robot.is_in_control for arm in (left, right)):
+            assert time.monotonic() < deadline, "an arm still runs its motion"
+            time.sleep(0.01)
+        rest = left.latest.ee_position
+        fired = backend._deadman.fired
+        stops = [arm.last_stop_motion for arm in (left, right)]
+        backend.recover()
+        backend.set_mode(Mode.HOLD)
+        wait_robot_time(backend, 0.1)
+        assert backend.fault is None
+    print(f"stalled {stalled:.2f} s, frozen {fired} times; {text}")
+    assert fired >= 1
+    assert text.startswith("the program driving the arms (process ")
+    assert "did not watch its running motion for 0.5" in text
+    assert "the program stalled, not the robots; both arms were stopped" in text
+    assert stops == ["JointStopMotion", "CartesianStopMotion"]
+    short = float(np.linalg.norm(plan.path.positions[0, -1] - rest))
+    assert short > 0.03, f"the replay ran on to {short * 1000:.0f} mm from its end"
 
 
 @pytest.mark.franky_sim

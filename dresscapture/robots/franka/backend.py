@@ -47,6 +47,7 @@ from dresscapture.robots.base import (
 from dresscapture.robots.franka import messages, motions
 from dresscapture.robots.franka.arm import STOP_TIMEOUT, FrankaArm
 from dresscapture.robots.franka.config import FrankaConfig
+from dresscapture.robots.franka.deadman import Deadman
 from dresscapture.robots.franka.pairing import StatePairing
 from dresscapture.robots.franka.scheduling import raise_scheduling
 from dresscapture.robots.franka.stopper import StopReport, StopThread
@@ -75,6 +76,11 @@ _MAX_WAYPOINT_STEP = 0.02
 #: draining in a tight loop would otherwise wake every cycle and keep the interpreter lock from
 #: the state readers.
 _NOTIFY_BATCH = 5
+#: How long the watchdog freezes a stalled program, s: the robots stop a motion whose commands
+#: stop for 20 ms (:mod:`~dresscapture.robots.franka.deadman`); the rest is margin.
+WATCHDOG_FREEZE = 0.25
+#: How often the state readers beat the watchdog, s (wall clock).
+_BEAT_PERIOD = 0.01
 #: States kept for :meth:`FrankaBackend.drain` (60 s at 1 kHz); older ones are dropped.
 _BUFFER = 60_000
 
@@ -103,6 +109,8 @@ class FrankaBackend(Backend):
         self._follow_end_seq = 0
         self._follow_ends: dict[int, np.ndarray] = {}
         self._stopper: StopThread | None = None
+        self._deadman: Deadman | None = None
+        self._last_beat = 0.0
         self.last_stop: StopReport | None = None
         self._saved_switch = sys.getswitchinterval()
 
@@ -176,6 +184,9 @@ class FrankaBackend(Backend):
             priority=self.config.reader_priority + 1,
             raise_priority=raise_scheduling,
         )
+        if self.config.watchdog_timeout is not None:
+            self._deadman = Deadman(self.config.watchdog_timeout, WATCHDOG_FREEZE, self._frozen)
+            self._deadman.start()
         self._connected = True
         self._modes = [Mode.IDLE] * N_ARMS
         _log.info("connected to %s", ", ".join(f"{a.name} ({a.host})" for a in self._arms))
@@ -187,6 +198,9 @@ class FrankaBackend(Backend):
             _log.warning("stopping an arm while closing failed: %s", error)
         for arm in self._arms:
             arm.close()
+        if self._deadman is not None:  # after the readers that beat it have stopped
+            self._deadman.close()
+            self._deadman = None
         if self._stopper is not None:
             self._stopper.close()
             self._stopper = None
@@ -210,6 +224,11 @@ class FrankaBackend(Backend):
         return StatePairing(len(self._arms), max_wait=wait)
 
     def _on_state(self, index: int, ms: int, state: ArmState, read_at: float) -> None:
+        if read_at - self._last_beat >= _BEAT_PERIOD:
+            # The readers beat the watchdog: while any runs, this program runs Python (they
+            # need the interpreter lock), so its checks run too.
+            self._last_beat = read_at
+            self._beat()
         with self._ready:
             pairs = self._pairing.add(index, ms, state, read_at)
             if not pairs:
@@ -249,6 +268,17 @@ class FrankaBackend(Backend):
                 except BackendError:
                     _log.exception("stopping arm %r after a fault failed", arm.name)
         self._modes = [Mode.IDLE] * N_ARMS
+        self._beat()
+
+    def _frozen(self, report: str) -> None:
+        """The watchdog froze this program (nothing watched a running replay): a fault of the
+        program, every arm halted (their robots stopped the motion while it was frozen)."""
+        self._on_fault(0, messages.explain_frozen(report), robot_alive=True)
+
+    def _beat(self) -> None:
+        """Tell the watchdog this program runs, and whether a replay moves the arms."""
+        if self._deadman is not None:
+            self._deadman.beat(any(mode is Mode.FOLLOW for mode in self._modes))
 
     def _check_fresh(self) -> None:
         """Record a lost connection for an arm whose reader has waited on the robot for more
@@ -418,6 +448,7 @@ class FrankaBackend(Backend):
         self._follow_end_seq = now + int(ms[-1]) + _SETTLE_CYCLES
         for index in path.arms:
             self._modes[index] = Mode.FOLLOW
+        self._beat()  # armed: from here a stall of this program freezes it
 
     def _follow_joints(
         self, path: TimedPath, ms: NDArray[np.int64], keep: NDArray[np.bool_]

@@ -102,6 +102,12 @@ class FrankaConfig:
     """Spacing of the waypoints handed to franky's trajectory generator, ms of path time."""
     stall_timeout: float = 0.1
     """An arm that delivers no new state for this long is treated as disconnected, s."""
+    watchdog_timeout: float | None = 0.5
+    """How long a replay may run while no Python thread of this program runs (its state
+    readers beat the watchdog) before the watchdog process freezes it, so that the robots stop
+    the motion, s
+    (:mod:`~dresscapture.robots.franka.deadman`). At the 0.25 m/s cap an arm goes at most
+    12.5 cm unwatched before it stops. ``None`` starts no watchdog: only for simulated servers."""
     switch_interval: float | None = 0.0005
     """Python's thread switch interval while connected, s (``sys.setswitchinterval``; restored
     on close). The state readers need the interpreter lock within a control cycle; with the
@@ -181,6 +187,10 @@ class FrankaConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise BackendError(f"{name} must be a positive number, got {value}")
+        if self.watchdog_timeout is not None and not (0.05 <= self.watchdog_timeout <= 2.0):
+            raise BackendError(
+                f"watchdog_timeout must be in [0.05, 2] s or null, got {self.watchdog_timeout}"
+            )
         if self.switch_interval is not None and not (0 < self.switch_interval <= 0.005):
             raise BackendError(
                 f"switch_interval must be in (0, 0.005] s or null, got {self.switch_interval}"

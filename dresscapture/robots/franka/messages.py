@@ -123,6 +123,16 @@ def explain_stalled(name: str, host: str, detail: str) -> BackendError:
     )
 
 
+def explain_frozen(report: str) -> BackendError:
+    """The watchdog froze this program: nothing in it watched a running replay (see
+    :mod:`~dresscapture.robots.franka.deadman`)."""
+    return BackendError(
+        f"{report}: the program stalled, not the robots; both arms were stopped. Close what "
+        "else loads the computer (see the real-time set-up in docs/real-arms.md), then run "
+        "`dresscapture robot recover` (the app: Recover arms) to reconnect"
+    )
+
+
 def is_preemption(error: BaseException) -> bool:
     """True for the exception libfranka raises when a motion was stopped by ``stop()``.
 
