@@ -102,6 +102,14 @@ class ArmState:
         The joint positions the arm's controller is told to hold at this state, rad: the real
         FR3's desired joint positions (``q_d``), which franky's joint trajectory generator sets
         every cycle of a joint motion (a replay). ``None`` where the backend has none.
+    command_success_rate : float, optional
+        The share of the last 100 control commands that reached the robot in time, 0..1: the
+        real FR3's ``control_command_success_rate`` (0 while no motion runs), what libfranka's
+        ``communication_test`` judges a network by. ``None`` where the backend has none.
+    external_wrench : ndarray, shape (6,), optional
+        The robot's estimate of the external force (N) and torque (N m) on the end effector,
+        world frame: the real FR3's ``O_F_ext_hat_K`` turned by the base pose. What its
+        collision reflexes are judged on. ``None`` where the backend has none.
     """
 
     q: FloatArray
@@ -112,6 +120,8 @@ class ArmState:
     clock: float | None = None
     commanded: FloatArray | None = None
     commanded_q: FloatArray | None = None
+    command_success_rate: float | None = None
+    external_wrench: FloatArray | None = None
 
     @property
     def ee_position(self) -> FloatArray:
