@@ -1,13 +1,20 @@
-"""``robot validate``'s decisions from constructed state sequences (no robot, no simulated
-server)."""
+"""``robot validate``'s decisions from constructed state sequences, its report file, and the
+reference every real-pair session makes to the newest report (no robot, no simulated server;
+``tests/test_franka_cli.py`` runs the command on the simulated pair)."""
 
 from __future__ import annotations
 
+import datetime as dt
+import json
+import logging
 import math
+import time
 
 import numpy as np
 import pytest
 
+from dresscapture.errors import BackendError
+from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
 from dresscapture.robots.franka.collision import CollisionBehavior
 from dresscapture.robots.franka.stop_law import cartesian_stop, stop_law
 from dresscapture.robots.franka.validation import (
@@ -24,9 +31,25 @@ from dresscapture.robots.franka.validation import (
     window_speeds,
 )
 from dresscapture.robots.franka.validation_records import CheckResult, Criterion
+from dresscapture.robots.franka.validation_report import (
+    PairArm,
+    Skipped,
+    ValidationReport,
+    newest_report,
+    read_report,
+    reference_facts,
+    reports_folder,
+    write_report,
+)
+from dresscapture.session.metadata import ClockOrigin, backend_warnings
+from dresscapture.session.records import EndReason, RecordingStats
+from dresscapture.session.summary import read_summary
+from dresscapture.session.writer import SessionWriter
+from tests.session_files import make_states, trial
 
 #: The robot file's default Cartesian limits (FrankaConfig): m/s^2, m/s^3.
 ACCELERATION, JERK = 2.0, 100.0
+PAIR = (PairArm("left", "172.16.0.2"), PairArm("right", "172.16.1.2"))
 
 
 # -- the stop law -----------------------------------------------------------------------------
@@ -264,7 +287,45 @@ def test_window_speeds_measure_over_the_window():
     assert speeds.size == 80 and np.allclose(speeds, 0.01)
 
 
-# -- records ----------------------------------------------------------------------------------
+# -- records and the report -------------------------------------------------------------------
+
+
+def a_report(created: dt.datetime, *, passed: bool = True, arms=PAIR) -> ValidationReport:
+    drift = 0.001 if passed else 0.02
+    result = CheckResult(
+        "drift", 1,
+        (Criterion("drift", drift, "m", MAX_DRIFT, "max", "a choice"),),
+        "measured",
+    )  # fmt: skip
+    return ValidationReport(
+        created_at=created,
+        robot_file="/lab/robots.json",
+        arms=arms,
+        library="franky-control 2.0.0",
+        libfranka="0.21.2",
+        results=(result,),
+        skipped=(Skipped("grasp", 1, "no hand"), Skipped("reflex", None, "not asked for")),
+        settings={"seconds": 10.0},
+    )
+
+
+def test_the_report_round_trips_through_its_json_file(tmp_path):
+    now = dt.datetime(2025, 5, 1, 8, 12, 3, tzinfo=dt.UTC)
+    report = a_report(now, passed=False)
+    path = write_report(report, tmp_path)
+    assert path.name == "validation-20250501T081203Z.json"
+    data = json.loads(path.read_text())
+    assert data["version"] == 1 and data["passed"] is False
+    assert data["arms"][0] == {"name": "left", "host": "172.16.0.2"}
+    assert data["results"][0]["criteria"][0]["source"] == "a choice"
+    assert read_report(path) == report
+    # Never over another report: one in the same second gets a suffix.
+    assert write_report(report, tmp_path).name == "validation-20250501T081203Z-2.json"
+    # A file whose verdict does not follow from its values is refused.
+    data["passed"] = True
+    path.write_text(json.dumps(data))
+    with pytest.raises(BackendError, match="passed"):
+        read_report(path)
 
 
 def test_a_check_result_with_a_missing_value_fails():
@@ -273,3 +334,62 @@ def test_a_check_result_with_a_missing_value_fails():
     assert not CheckResult("drift", 0, (), "no criteria").passed
     with pytest.raises(ValueError):
         CheckResult("teleport", 0, (), "unknown check")
+
+
+def test_the_newest_report_of_the_pair_is_named_and_an_old_or_failed_one_warned(tmp_path):
+    folder = tmp_path / "robot-reports"
+    now = dt.datetime(2025, 5, 2, 9, 0, 0, tzinfo=dt.UTC)
+    facts = reference_facts(folder, PAIR, now)
+    assert facts["validation.report"] == ""
+    assert "no validation report" in facts["validation.warning"]
+
+    older = write_report(a_report(now - dt.timedelta(hours=30)), folder)
+    newer = write_report(a_report(now - dt.timedelta(hours=2)), folder)
+    other_pair = (PairArm("left", "10.0.0.2"), PairArm("right", "10.0.1.2"))
+    write_report(a_report(now - dt.timedelta(hours=1), arms=other_pair), folder)
+    (folder / "validation-20250502T085900Z.json").write_text("{not json")  # newest, unreadable
+    reference = newest_report(folder, PAIR)
+    assert reference is not None and reference.path == newer and reference.passed
+    facts = reference_facts(folder, PAIR, now)
+    assert facts["validation.report"] == str(newer) and facts["validation.passed"] == "true"
+    assert facts["validation.age_h"] == "2.0" and "validation.warning" not in facts
+
+    newer.unlink()  # the newest left is 30 h old
+    facts = reference_facts(folder, PAIR, now)
+    assert facts["validation.report"] == str(older)
+    assert "30 h old" in facts["validation.warning"]  # MAX_AGE: 24 h
+
+    failed = write_report(a_report(now - dt.timedelta(minutes=5), passed=False), folder)
+    facts = reference_facts(folder, PAIR, now)
+    assert facts["validation.report"] == str(failed) and facts["validation.passed"] == "false"
+    assert "it failed (drift, arm 2)" in facts["validation.warning"]
+
+
+def test_a_real_pair_session_records_the_newest_report_and_logs_its_warning(tmp_path, caplog):
+    arms = tuple(FrankaArmConfig(name=a.name, host=a.host) for a in PAIR)
+    backend = FrankaBackend(FrankaConfig(arms=arms))
+    assert not any(k.startswith("validation.") for k in backend.info.extra)  # no robot file
+    backend.reports = reports_folder(tmp_path / "robots.json")
+    assert backend.reports == tmp_path / "robot-reports"
+    stale = dt.datetime.now(dt.UTC) - dt.timedelta(hours=25)
+    written = write_report(a_report(stale), backend.reports)
+
+    path = tmp_path / "s.mcap"
+    with caplog.at_level(logging.WARNING):
+        writer = SessionWriter(
+            path, session_id="s", trial=trial(), backend=backend.info,
+            origin=ClockOrigin(backend_time=0.0, unix_ns=time.time_ns()),
+        )  # fmt: skip
+    states = make_states(50)
+    for state in states:
+        writer.write_state(state)
+    writer.close(
+        RecordingStats(ended=EndReason.COMPLETED, message="", samples=50, dropped_queue=0,
+                       missing_cycles=0, max_gap=writer.max_gap, duration=0.049, writer_cpu=0.0)
+    )  # fmt: skip
+    recorded = read_summary(path).backend
+    assert recorded["extra_validation.report"] == str(written)
+    assert recorded["extra_validation.passed"] == "true"
+    assert "25 h old" in recorded["extra_validation.warning"]
+    assert backend_warnings(recorded) == [recorded["extra_validation.warning"]]
+    assert any("25 h old" in r.getMessage() for r in caplog.records)

@@ -62,6 +62,7 @@ def open_pair(
     from dresscapture.capture import raise_process_priority
     from dresscapture.robots.franka import FrankaBackend
     from dresscapture.robots.franka.robot_file import load_robot_file
+    from dresscapture.robots.franka.validation_report import reports_folder
 
     # Every thread of a process driving the arms at raised priority (where permitted): one
     # holding the interpreter lock at normal priority would hold up the 1 kHz state readers.
@@ -72,7 +73,9 @@ def open_pair(
     config = robot_file.config
     if args.no_realtime:
         config = replace(config, realtime=False)
-    return FrankaBackend(config), robot_file
+    backend = FrankaBackend(config)
+    backend.reports = reports_folder(robot_file.path)  # sessions name the newest report
+    return backend, robot_file
 
 
 def _init(args: argparse.Namespace) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +50,13 @@ def backend_metadata(info: BackendInfo) -> dict[str, str]:
     for key, value in info.extra.items():
         data[f"extra_{key}"] = str(value)
     return data
+
+
+def backend_warnings(data: Mapping[str, str]) -> list[str]:
+    """The warnings in a ``dresscapture.backend`` record: the backend's facts named
+    ``*.warning`` (e.g. ``extra_validation.warning``, the real pair's missing, failed or old
+    validation report). The writer logs them when a session starts; the record keeps them."""
+    return [value for key, value in data.items() if key.endswith(".warning") and value]
 
 
 def session_metadata(session_id: str, origin: ClockOrigin) -> dict[str, str]:

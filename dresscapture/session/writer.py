@@ -48,6 +48,7 @@ from dresscapture.session.metadata import (
     META_TRIAL,
     ClockOrigin,
     backend_metadata,
+    backend_warnings,
     session_metadata,
 )
 from dresscapture.session.records import EndReason, EventKind, RecordingStats, TrialInfo
@@ -227,7 +228,10 @@ class SessionWriter:
         )
         self._engine.metadata(META_SESSION, session_metadata(session_id, self.origin))
         self._engine.metadata(META_TRIAL, trial.to_metadata())
-        self._engine.metadata(META_BACKEND, backend_metadata(self._backend))
+        backend = backend_metadata(self._backend)
+        self._engine.metadata(META_BACKEND, backend)
+        for warning in backend_warnings(backend):
+            _log.warning("%s", warning)
         self._engine.flush()
         self._sink.mark_good()
         os.fsync(self._sink.fd)

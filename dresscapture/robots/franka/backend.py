@@ -19,12 +19,14 @@ Example::
 from __future__ import annotations
 
 import collections
+import datetime as dt
 import gc
 import logging
 import sys
 import threading
 import time
 from collections.abc import Iterable
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -105,6 +107,10 @@ class FrankaBackend(Backend):
         self._stopper: StopThread | None = None
         self.last_stop: StopReport | None = None
         self._saved_switch = sys.getswitchinterval()
+        self.reports: Path | None = None
+        """Where ``robot validate`` keeps this pair's reports (set by whoever opened the robot
+        file, ``cli.robot.open_pair``): :attr:`info` then names the newest, with a warning when
+        there is none, it failed or it is old (:func:`validation_report.reference_facts`)."""
 
     # -- protocol: identity -------------------------------------------------------------------
 
@@ -117,6 +123,11 @@ class FrankaBackend(Backend):
         for arm in self._arms:
             if arm.reader_realtime is not None:
                 extra[f"arm{arm.index}.reader_realtime"] = "yes" if arm.reader_realtime else "no"
+        if self.reports is not None:
+            from dresscapture.robots.franka.validation_report import PairArm, reference_facts
+
+            pair = [PairArm(a.name, a.host) for a in self.config.arms]
+            extra.update(reference_facts(self.reports, pair, dt.datetime.now(dt.UTC)))
         return BackendInfo(
             kind="real",
             control_rate_hz=1000.0,

@@ -25,6 +25,21 @@ def franky_version() -> str:
         return "unknown"
 
 
+def libfranka_version() -> str:
+    """The libfranka bundled with the installed franky-control, e.g. ``"0.21.2"``: the version
+    its wheel names the library by (``franky_control.libs/libfranka-<hash>.so.0.21.2``), which
+    must match the robots' system version."""
+    try:
+        files = metadata.files("franky-control") or []
+    except metadata.PackageNotFoundError:  # pragma: no cover - it is a runtime dependency
+        return "unknown"
+    for file in files:
+        name = file.name
+        if name.startswith("libfranka") and ".so." in name:
+            return name.split(".so.", 1)[1]
+    return "unknown"
+
+
 def _kind(error: BaseException) -> str:
     return type(error).__name__
 
