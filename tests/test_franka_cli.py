@@ -11,13 +11,14 @@ import pytest
 from dresscapture.calibration import load_calibration
 from dresscapture.cli import build_parser, main
 from dresscapture.cli.replay import KEYPOINTS
-from dresscapture.cli.robot import _calibrate, _keypoints
+from dresscapture.cli.robot import _calibrate, _keypoints, _validate, open_pair
 from dresscapture.errors import BackendError, GeometryError
 from dresscapture.policy import BimanualPolicy
 from dresscapture.replay.runner import robot_time_limit
 from dresscapture.robots.base import Mode
 from dresscapture.robots.franka import FrankaBackend
 from dresscapture.robots.franka.robot_file import load_robot_file
+from dresscapture.robots.franka.validation_report import read_report
 from dresscapture.session.reader import read_session
 from dresscapture.session.records import EndReason as SessionEnd
 from dresscapture.session.records import EventKind
@@ -245,3 +246,78 @@ def test_record_on_the_real_pair_takes_the_keypoints_and_the_guided_demonstratio
     (began,) = [e for e in session.events if e.kind == EventKind.DEMONSTRATION_START.value]
     assert began.message == "operator guides arm 1 (arm 2 holds its pose)"
     assert 3.0 <= end - start < 3.5
+
+
+def test_robot_validate_runs_its_checks_on_the_simulated_pair_and_sessions_name_the_report(
+    sim_pair, tmp_path, capsys
+):
+    from dresscapture.calibration import Calibration, save_calibration
+
+    robots = tmp_path / "robots.json"
+    assert main(["robot", "init", str(robots), "--hosts", *sim_pair.hosts]) == 0
+    document = json.loads(robots.read_text())
+    document["stall_timeout"] = STALL_TIMEOUT
+    document["gripper_speed"] = 0.1  # the hand's fastest, to keep the test short
+    document["arms"][1]["gripper"] = False  # arm 2 has no hand: its grasp check is skipped
+    robots.write_text(json.dumps(document, indent=2))
+    poses = np.stack([base_pose(0), base_pose(1)])  # world z up: the stop check moves up
+    save_calibration(
+        tmp_path / "calibration.json",
+        Calibration(names=("left", "right"), base_poses=poses, residual=0.0, world_points=MARKS),
+    )
+    steps: list[str] = []
+    argv = ["robot", "validate", "--robots", str(robots), "--no-realtime", "--seconds", "2"]
+    argv += ["--push-seconds", "0.5", "--drift-seconds", "1"]
+    capsys.readouterr()
+    # The operator confirms every step; nobody pushes, and nothing is put between the fingers.
+    status = _validate(build_parser().parse_args(argv), ask=lambda _, step, __: steps.append(step))
+    out = capsys.readouterr().out
+    print(out)  # the measured values, shown with -s
+    assert status == 1  # franky-sim: no reflex, and nothing to grasp
+    assert steps == [
+        "communication", "stop-1", "stop-2", "reflex-1", "reflex-2",
+        "grasp-empty-1", "grasp-1", "release-1", "drift-1", "drift-2",
+    ]  # fmt: skip
+    (path,) = (tmp_path / "robot-reports").glob("validation-*.json")
+    assert f"wrote {path}" in out
+    report = read_report(path)
+    assert [a.host for a in report.arms] == list(sim_pair.hosts)
+    assert [a.name for a in report.arms] == ["left", "right"]
+    assert report.library.startswith("franky-control ") and report.libfranka != "unknown"
+    results = {(r.check, r.arm): r for r in report.results}
+    assert len(results) == 9
+    assert [(s.check, s.arm, s.reason) for s in report.skipped] == [
+        ("grasp", 1, 'no hand ("gripper": false)')
+    ]
+
+    def criterion(check: str, arm: int, quantity: str):
+        return next(c for c in results[check, arm].criteria if c.quantity == quantity)
+
+    for arm in (0, 1):
+        # franky-sim reports a control command success rate of 1.0 for every state.
+        assert (
+            criterion("communication", arm, "average control command success rate").measured == 1.0
+        )
+        assert criterion("communication", arm, "share of control cycles delivered").measured > 0.5
+        # The move was stopped half-way at its speed and ran on less than the stop law allows.
+        stop = results["stop", arm]
+        assert stop.passed, stop.lines()
+        assert criterion("stop", arm, "stop distance").measured > 0
+        # No reflex on a simulated robot.
+        reflex = results["reflex", arm]
+        assert not reflex.passed and "no reflex seen" in reflex.message
+        # The released simulated arm stays put (exact gravity compensation).
+        assert criterion("drift", arm, "drift").passed
+        assert criterion("drift", arm, "peak drift speed").passed
+    # Arm 1's hand: the empty grasp is refused; the "garment" grasp closes on nothing too.
+    assert criterion("grasp", 0, "empty grasps accepted").passed
+    assert not criterion("grasp", 0, "grasps on the garment held").passed
+    assert criterion("grasp", 0, "width on the garment").measured < 0.001
+    assert criterion("grasp", 0, "hand opened afterwards").passed
+    assert "stop distance" in out and "FAIL reflex, arm 1" in out and "checks failed" in out
+
+    # A session recorded with this robot file names the report, and warns that it failed.
+    backend, _ = open_pair(build_parser().parse_args(argv))
+    extra = backend.info.extra
+    assert extra["validation.report"] == str(path) and extra["validation.passed"] == "false"
+    assert "reflex, arm 1; reflex, arm 2" in extra["validation.warning"]

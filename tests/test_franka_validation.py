@@ -13,6 +13,8 @@ import time
 import numpy as np
 import pytest
 
+from dresscapture.cli import build_parser
+from dresscapture.cli.robot import VALIDATION_CHECKS
 from dresscapture.errors import BackendError
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
 from dresscapture.robots.franka.collision import CollisionBehavior
@@ -30,7 +32,7 @@ from dresscapture.robots.franka.validation import (
     judge_stop,
     window_speeds,
 )
-from dresscapture.robots.franka.validation_records import CheckResult, Criterion
+from dresscapture.robots.franka.validation_records import CHECKS, CheckResult, Criterion
 from dresscapture.robots.franka.validation_report import (
     PairArm,
     Skipped,
@@ -215,26 +217,35 @@ def push(peak: float, n: int = 2000) -> np.ndarray:
 
 
 def test_a_reflex_seen_and_recovered_passes():
-    watch = ReflexWatch(seconds=2.1, wrenches=push(21.0), fault=REFLEX, reflex_after=2.1)
+    watch = ReflexWatch(
+        seconds=2.1, wrenches=push(21.0), fault=REFLEX, fault_arm=0, reflex_after=2.1
+    )
     result = judge_reflex(0, watch, HOLD)
     assert result.passed, result.lines()
+    # The same reflex judged for arm 2: it stopped arm 1, not the pushed one.
+    wrong = judge_reflex(1, watch, HOLD)
+    assert not wrong.passed and "stopped arm 1, not the pushed arm 2" in wrong.message
     force = next(q for q in result.measured if q.name == "peak external force")
     assert force.value == pytest.approx(21.0)
 
 
 def test_no_reflex_fails_and_says_why():
     quiet = judge_reflex(0, ReflexWatch(seconds=10.0, wrenches=push(3.0)), HOLD)
-    assert not quiet.passed and "no reflex seen within 10 s" in quiet.message
+    assert not quiet.passed and "no reflex seen within 10.0 s" in quiet.message
     assert "franky-sim" in quiet.message
     # Pushed over the hold threshold, and still no reflex: the thresholds are not in force.
     ignored = judge_reflex(0, ReflexWatch(seconds=10.0, wrenches=push(35.0)), HOLD)
     assert not ignored.passed and "may not be in force" in ignored.message
     # Stopped by something else.
     lost = "lost the connection to arm 'left' at 172.16.0.2 (no new state for 120 ms)"
-    other = judge_reflex(0, ReflexWatch(seconds=1.0, fault=lost, reflex_after=1.0), HOLD)
+    other = judge_reflex(
+        0, ReflexWatch(seconds=1.0, fault=lost, fault_arm=0, reflex_after=1.0), HOLD
+    )
     assert not other.passed and "not a reflex" in other.message
     # The reflex came, but the arm could not be recovered.
-    stuck = ReflexWatch(seconds=1.0, fault=REFLEX, reflex_after=1.0, recovery_error="refused")
+    stuck = ReflexWatch(
+        seconds=1.0, fault=REFLEX, fault_arm=0, reflex_after=1.0, recovery_error="refused"
+    )
     assert not judge_reflex(0, stuck, HOLD).passed
     assert is_reflex(REFLEX) and not is_reflex(lost)
 
@@ -393,3 +404,18 @@ def test_a_real_pair_session_records_the_newest_report_and_logs_its_warning(tmp_
     assert "25 h old" in recorded["extra_validation.warning"]
     assert backend_warnings(recorded) == [recorded["extra_validation.warning"]]
     assert any("25 h old" in r.getMessage() for r in caplog.records)
+
+
+# -- the command line -------------------------------------------------------------------------
+
+
+def test_the_command_names_the_checks_and_takes_only_or_skip():
+    assert VALIDATION_CHECKS == CHECKS
+    parser = build_parser()
+    args = parser.parse_args(["robot", "validate", "--only", "stop", "grasp", "--seconds", "2"])
+    assert args.only == ["stop", "grasp"] and args.seconds == 2.0 and args.out is None
+    args = parser.parse_args(["robot", "validate", "--skip", "reflex"])
+    assert args.skip == ["reflex"] and args.only is None
+    for wrong in (["--only", "teleport"], ["--only", "stop", "--skip", "reflex"]):
+        with pytest.raises(SystemExit):
+            parser.parse_args(["robot", "validate", *wrong])

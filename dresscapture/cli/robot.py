@@ -7,6 +7,7 @@ Example::
     $ dresscapture robot calibrate --robots robots.json     # touch 3 points with both arms
     $ dresscapture robot keypoints --robots robots.json --out keypoints.json
     $ dresscapture robot recover --robots robots.json       # automatic error recovery
+    $ dresscapture robot validate --robots robots.json      # before a session: the arms move
 """
 
 from __future__ import annotations
@@ -199,9 +200,78 @@ def _recover(args: argparse.Namespace) -> int:
     return 0
 
 
+#: ``robot validate``'s checks in the order they run: ``validation_records.CHECKS``, named here
+#: so that building the parser does not load the Franka backend.
+VALIDATION_CHECKS = ("communication", "stop", "reflex", "grasp", "drift")
+#: ``ask(backend, step, text)`` of ``robot validate``: returns once the operator did ``text``.
+Ask = Callable[[Backend, str, str], None]
+
+
+def _ask_at_terminal(_: Backend, step: str, text: str) -> None:
+    input(f"{text}; press Enter (Ctrl+C stops the arms and ends the validation) ")
+
+
+def _validate(args: argparse.Namespace, ask: Ask | None = None) -> int:
+    """The checks of the pair before a session; ``ask(backend, step, text)`` replaces the
+    Enter prompts. Exit status 1 when any check failed."""
+    import datetime as dt
+
+    from dresscapture.robots.franka.messages import libfranka_version
+    from dresscapture.robots.franka.validation_report import (
+        PairArm,
+        ValidationReport,
+        reports_folder,
+        write_report,
+    )
+    from dresscapture.robots.franka.validation_run import ValidationSettings, run_checks
+
+    settings = ValidationSettings(
+        seconds=args.seconds,
+        speed=args.speed,
+        stop_distance=args.stop_distance,
+        push_seconds=args.push_seconds,
+        drift_seconds=args.drift_seconds,
+    )
+    checks = args.only or [c for c in VALIDATION_CHECKS if c not in (args.skip or [])]
+    backend, robot_file = open_pair(args, require_calibration=False)
+    out = args.out or reports_folder(robot_file.path)
+    print("The arms will move, slowly, one at a time; you are asked before each step.")
+    print("Keep the external activation devices in hand and no one between the arms.")
+    with backend:
+        started = dt.datetime.now(dt.UTC)
+        backend.set_mode(Mode.HOLD)
+        results, skipped = run_checks(backend, checks, ask or _ask_at_terminal, settings)
+        library = backend.info.library
+    report = ValidationReport(
+        created_at=started,
+        robot_file=str(robot_file.path.resolve()),
+        arms=tuple(PairArm(a.name, a.host) for a in robot_file.config.arms),
+        library=library,
+        libfranka=libfranka_version(),
+        results=tuple(results),
+        skipped=tuple(skipped),
+        settings=settings.as_dict(),
+    )
+    path = write_report(report, out)
+    for result in results:
+        print("\n".join(result.lines()))
+    for skip in skipped:
+        where = "" if skip.arm is None else f", {arm_label(skip.arm)}"
+        print(f"SKIP {skip.check}{where}: {skip.reason}")
+    failed = report.failed
+    if failed:
+        print(f"{len(failed)} of {len(results)} checks failed: {'; '.join(failed)}")
+    else:
+        print(f"all {len(results)} checks passed")
+    print(f"wrote {path}")
+    return 0 if report.passed else 1
+
+
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``robot`` command and its sub-commands."""
-    parser = subparsers.add_parser("robot", help="the real FR3 pair: check, calibrate, recover")
+    parser = subparsers.add_parser(
+        "robot", help="the real FR3 pair: check, calibrate, recover, validate"
+    )
     actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
 
     init = actions.add_parser("init", help="write a robot file to edit")
@@ -243,3 +313,64 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     recover = actions.add_parser("recover", help="automatic error recovery (after a reflex)")
     add_robot_file_argument(recover)
     recover.set_defaults(func=_recover)
+
+    validate = actions.add_parser(
+        "validate",
+        help="before a session, at low speed: communication, stop, reflex, grasp and drift "
+        "checks, written to a dated report (the arms move; exit status 1 if a check failed)",
+    )
+    add_robot_file_argument(validate)
+    which = validate.add_mutually_exclusive_group()
+    which.add_argument(
+        "--skip",
+        nargs="+",
+        choices=VALIDATION_CHECKS,
+        metavar="CHECK",
+        help=f"leave these checks out ({', '.join(VALIDATION_CHECKS)})",
+    )
+    which.add_argument(
+        "--only",
+        nargs="+",
+        choices=VALIDATION_CHECKS,
+        metavar="CHECK",
+        help="run only these checks",
+    )
+    validate.add_argument(
+        "--seconds",
+        type=float,
+        default=10.0,
+        help="communication: how long both arms hold, s (default 10, as "
+        "libfranka's communication_test)",
+    )
+    validate.add_argument(
+        "--speed",
+        type=float,
+        default=0.05,
+        help="stop: the move's speed cap, m/s (default 0.05, at most 0.1)",
+    )
+    validate.add_argument(
+        "--stop-distance",
+        type=float,
+        default=0.05,
+        help="stop: the move's length, m, stopped half-way (default 0.05)",
+    )
+    validate.add_argument(
+        "--push-seconds",
+        type=float,
+        default=10.0,
+        help="reflex: how long to wait for the push, s (default 10)",
+    )
+    validate.add_argument(
+        "--drift-seconds",
+        type=float,
+        default=5.0,
+        help="drift: how long the released arm is watched, s (default 5)",
+    )
+    validate.add_argument(
+        "--out",
+        type=Path,
+        help="folder of the report (default: robot-reports/ next to the robot "
+        "file, beside its calibration, where every recording with that robot "
+        "file looks for the newest report)",
+    )
+    validate.set_defaults(func=_validate)

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dresscapture.capture.stillness import Stillness
+from dresscapture.robots.base import arm_label
 from dresscapture.robots.franka.collision import CollisionBehavior
 from dresscapture.robots.franka.stop_law import cartesian_stop
 from dresscapture.robots.franka.validation_records import (
@@ -308,7 +309,9 @@ class ReflexWatch:
         The robot's external force (N) and torque (N m) estimates meanwhile; empty when the
         backend reports none.
     fault : str or None
-        The error that stopped the arm, if one did.
+        The error that stopped the arms, if one did.
+    fault_arm : int or None
+        The arm that error names (0-based), None where it names none.
     reflex_after : float or None
         When the fault came, s after the watch began.
     recovery_error : str or None
@@ -318,6 +321,7 @@ class ReflexWatch:
     seconds: float
     wrenches: FloatArray = field(default_factory=lambda: np.zeros((0, 6)))
     fault: str | None = None
+    fault_arm: int | None = None
     reflex_after: float | None = None
     recovery_error: str | None = None
 
@@ -331,7 +335,8 @@ def judge_reflex(arm: int, watch: ReflexWatch, hold: CollisionBehavior) -> Check
 
     ``hold`` is the robot file's hold thresholds, the ones in force while an arm holds.
     """
-    seen = watch.fault is not None and is_reflex(watch.fault)
+    reflex = watch.fault is not None and is_reflex(watch.fault)
+    seen = reflex and watch.fault_arm == arm
     threshold_force = min(hold.force_upper[:3])
     criteria = [
         Criterion("reflexes seen", 1.0 if seen else 0.0, "", 1.0, "min",
@@ -362,6 +367,12 @@ def judge_reflex(arm: int, watch: ReflexWatch, hold: CollisionBehavior) -> Check
             f"the reflex came, but the recovery failed ({watch.recovery_error}): clear the error "
             "in Desk (or toggle the external activation device) before anything else"
         )
+    elif reflex:
+        other = "another arm" if watch.fault_arm is None else arm_label(watch.fault_arm)
+        message = (
+            f"the reflex stopped {other}, not the pushed {arm_label(arm)}: {watch.fault}. Push "
+            "only the arm the check names, and run it again"
+        )
     elif watch.fault is not None:
         message = (
             f"the arm stopped with another error, not a reflex: {watch.fault}. Find its cause, "
@@ -370,14 +381,14 @@ def judge_reflex(arm: int, watch: ReflexWatch, hold: CollisionBehavior) -> Check
     elif pushed:
         message = (
             f"the external force reached {force:.0f} N, above the hold threshold of "
-            f"{threshold_force:.0f} N, but no reflex stopped the arm within {watch.seconds:.0f} "
+            f"{threshold_force:.0f} N, but no reflex stopped the arm within {watch.seconds:.1f} "
             's: the thresholds may not be in force. Check the robot file\'s "collision" '
             "section and do not start a session"
         )
     else:
         estimate = "" if force is None else f" (peak external force {force:.1f} N)"
         message = (
-            f"no reflex seen within {watch.seconds:.0f} s{estimate}: push the holding arm "
+            f"no reflex seen within {watch.seconds:.1f} s{estimate}: push the holding arm "
             "gently but steadily at the hand until it stops, and run the check again. A "
             "simulated robot (franky-sim) simulates no reflexes, so this check fails there"
         )
