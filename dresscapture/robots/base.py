@@ -108,8 +108,10 @@ class ArmState:
         ``communication_test`` judges a network by. ``None`` where the backend has none.
     external_wrench : ndarray, shape (6,), optional
         The robot's estimate of the external force (N) and torque (N m) on the end effector,
-        world frame: the real FR3's ``O_F_ext_hat_K`` turned by the base pose. What its
-        collision reflexes are judged on. ``None`` where the backend has none.
+        in the arm's *base* frame as the robot reports it (the real FR3's ``O_F_ext_hat_K``;
+        turning it into the world frame would double the cost of converting a state in the
+        1 kHz reader, and its norms, which ``robot validate`` reports, are the same in every
+        frame). ``None`` where the backend has none.
     """
 
     q: FloatArray

@@ -300,7 +300,6 @@ class FrankaArm:
 
     def _convert(self, state: Any) -> ArmState:
         base = self.config.base_pose
-        wrench = np.asarray(state.O_F_ext_hat_K, dtype=np.float64).reshape(2, 3) @ base[:3, :3].T
         return ArmState(
             q=np.array(state.q, dtype=np.float64),
             dq=np.array(state.dq, dtype=np.float64),
@@ -312,7 +311,7 @@ class FrankaArm:
             + base[:3, 3],
             commanded_q=np.array(state.q_d, dtype=np.float64),
             command_success_rate=float(state.control_command_success_rate),
-            external_wrench=wrench.reshape(6),
+            external_wrench=np.array(state.O_F_ext_hat_K, dtype=np.float64).reshape(6),
         )
 
     def _read_states(self) -> None:
