@@ -316,6 +316,8 @@ class FrankaArm:
             commanded=base[:3, :3] @ np.asarray(state.O_T_EE_c.translation).reshape(3)
             + base[:3, 3],
             commanded_q=np.array(state.q_d, dtype=np.float64),
+            command_success_rate=float(state.control_command_success_rate),
+            external_wrench=np.array(state.O_F_ext_hat_K, dtype=np.float64).reshape(6),
         )
 
     def _read_states(self) -> None:
