@@ -152,7 +152,9 @@ class RenderWorker(QtCore.QObject):
             fps = 0.0
             last = time.perf_counter()
             while not self._stop.is_set():
-                self._running.wait()
+                if not self._running.is_set():
+                    self._running.wait()
+                    last = time.perf_counter()  # a paused view's rate starts again
                 if self._stop.is_set():
                     break
                 start = time.perf_counter()
@@ -162,6 +164,7 @@ class RenderWorker(QtCore.QObject):
                     renderer = self._make(made)
                     if renderer is None:
                         return
+                    fps, last = 0.0, time.perf_counter()  # the rate of the new renderer's frames
                 rgb = np.ascontiguousarray(renderer.render(self.camera))
                 height, width, _ = rgb.shape
                 image = QtGui.QImage(

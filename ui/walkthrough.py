@@ -67,9 +67,11 @@ class Driver:
         """Whether each visible 3-D view shows a frame of its own shape (it is remade after
         the view's size settles)."""
         for scene in (self.window.record.scene, self.window.replay.scene):
-            width, height = scene.frame_size
-            if not (scene.isVisible() and scene.frames_shown and height):
+            if not scene.isVisible():
                 continue
+            width, height = scene.frame_size
+            if not (scene.frames_shown and height):
+                return False  # still starting: no frame to show yet
             if abs(width / height - scene.width() / scene.height()) > 0.03 * width / height:
                 return False
         return True

@@ -1,8 +1,10 @@
 """Offscreen rendering of the twin, with an orbit camera, off the physics thread.
 
 MuJoCo renders through OpenGL; without a display set ``MUJOCO_GL=osmesa`` (software, no GPU
-needed; the test command does) or ``MUJOCO_GL=egl``. Measured here: about 8–9 frames/s at
-640×480 for step + render under OSMesa, so render when a display needs a frame, never every step.
+needed; the test command does) or ``MUJOCO_GL=egl``. Measured here (``benchmarks/bench_sim.py``,
+2 cores): 7.8 frames/s at 640×480 for render alone under OSMesa, 7.1 for step + render — 0.2
+while MuJoCo drew the garment's springs as coils — so render when a display needs a frame,
+never every step.
 
 The renderer owns its own ``MjData``: it draws a :class:`~dresscapture.sim.twin.TwinSnapshot`
 (``SimBackend.snapshot()``), so it never touches the simulation's state. Close it explicitly
@@ -97,6 +99,42 @@ class Renderer:
                 "MUJOCO_GL=osmesa (install libosmesa6) or MUJOCO_GL=egl"
             ) from error
         self._camera = mujoco.MjvCamera()
+        # The garment's springs are tendons, and MuJoCo draws a tendon with a spring as a coil of
+        # capsules: about 7,800 of them for the shirt's 360 springs, which took 1.2 s a frame at
+        # 640x480 under OSMesa against 0.05 s without them. Each spring is drawn as one line
+        # between its two cloth points instead (the rings are the flex's own edges).
+        self._option = mujoco.MjvOption()
+        self._option.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = False
+        model = self.model
+        ends = []
+        for tendon in range(model.ntendon):  # type: ignore[attr-defined]
+            first = model.tendon_adr[tendon]  # type: ignore[attr-defined]
+            count = model.tendon_num[tendon]  # type: ignore[attr-defined]
+            types = model.wrap_type[first : first + count]  # type: ignore[attr-defined]
+            if count == 2 and np.all(types == mujoco.mjtWrap.mjWRAP_SITE):
+                ends.append(model.wrap_objid[first : first + 2])  # type: ignore[attr-defined]
+        self._spring_sites = np.array(ends, dtype=np.int64).reshape(-1, 2)
+        self._spring_rgba = (
+            np.asarray(model.tendon_rgba, dtype=np.float32)  # type: ignore[attr-defined]
+            if model.ntendon  # type: ignore[attr-defined]
+            else np.zeros((0, 4), np.float32)
+        )
+
+    def _add_springs(self) -> None:
+        """One line per garment spring into the scene, after ``update_scene``."""
+        mujoco = self._mujoco
+        scene = self._renderer._scene  # type: ignore[union-attr]
+        xpos = self._data.site_xpos
+        rgba = self._spring_rgba[0] if len(self._spring_rgba) else np.ones(4, np.float32)
+        for a, b in self._spring_sites:
+            if scene.ngeom >= scene.maxgeom:
+                return
+            geom = scene.geoms[scene.ngeom]
+            mujoco.mjv_initGeom(
+                geom, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), np.zeros(9), rgba
+            )
+            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, 2.0, xpos[a], xpos[b])
+            scene.ngeom += 1
 
     def render(self, snapshot: TwinSnapshot) -> NDArray[np.uint8]:
         """The scene at ``snapshot`` seen from :attr:`camera`, shape (height, width, 3)."""
@@ -111,7 +149,10 @@ class Renderer:
         cam.elevation = self.camera.elevation
         cam.distance = self.camera.distance
         cam.lookat[:] = self.camera.lookat
-        self._renderer.update_scene(self._data, camera=cam)  # type: ignore[attr-defined]
+        self._renderer.update_scene(  # type: ignore[attr-defined]
+            self._data, camera=cam, scene_option=self._option
+        )
+        self._add_springs()
         return np.asarray(self._renderer.render())  # type: ignore[attr-defined]
 
     def close(self) -> None:
