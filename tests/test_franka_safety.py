@@ -879,7 +879,8 @@ def test_a_stall_of_the_whole_program_during_a_replay_freezes_it_and_stops_both_
     reader, no consumer check, only franky's C++ loops running the replay on. The watchdog
     process freezes the program once the replay has gone ``watchdog_timeout`` unwatched (a real
     FR3 then stops the motion: its commands stop); once the program runs again, the fault says
-    so and both arms are halted, long before the path's end."""
+    the program stalled — the watchdog's report, or the readers' check that finds the same
+    stall, whichever is recorded first — and both arms are halted, long before the path's end."""
     import ctypes
 
     from dresscapture.errors import SafetyError
@@ -915,17 +916,21 @@ def test_a_stall_of_the_whole_program_during_a_replay_freezes_it_and_stops_both_
             assert time.monotonic() < deadline, "an arm still runs its motion"
             time.sleep(0.01)
         rest = left.latest.ee_position
-        fired = backend._deadman.fired
+        fired, report = backend._deadman.fired, backend._deadman.last_report
         stops = [arm.last_stop_motion for arm in (left, right)]
         backend.recover()
         backend.set_mode(Mode.HOLD)
         wait_robot_time(backend, 0.1)
         assert backend.fault is None
-    print(f"stalled {stalled:.2f} s, frozen {fired} times; {text}")
+    print(f"stalled {stalled:.2f} s, frozen {fired} times ({report}); the fault: {text}")
     assert fired >= 1
-    assert text.startswith("the program driving the arms (process ")
-    assert "did not watch its running motion for 0.5" in text
-    assert "the program stalled, not the robots; both arms were stopped" in text
+    assert report.startswith(f"the program driving the arms (process {os.getpid()}) did not ")
+    assert "did not watch its running motion for 0.5" in report
+    if text.startswith("the program driving the arms"):
+        assert "the program stalled, not the robots; both arms were stopped" in text
+    else:  # the readers' check ran before the watchdog's report arrived
+        assert text.startswith("this computer stopped reading the state of arm ")
+        assert "the program stalled, not the robot; both arms were stopped" in text
     assert stops == ["JointStopMotion", "CartesianStopMotion"]
     short = float(np.linalg.norm(plan.path.positions[0, -1] - rest))
     assert short > 0.03, f"the replay ran on to {short * 1000:.0f} mm from its end"

@@ -63,6 +63,8 @@ class Deadman:
         self._reader: threading.Thread | None = None
         self.fired = 0
         """How many times the watchdog froze this program."""
+        self.last_report = ""
+        """What the watchdog said after it last froze this program."""
 
     def start(self) -> None:
         """Start the watchdog process (disarmed)."""
@@ -127,7 +129,8 @@ class Deadman:
                     return
                 if line.startswith(FIRED):
                     self.fired += 1
-                    self._on_fire(line[len(FIRED) :].decode(errors="replace").strip())
+                    self.last_report = line[len(FIRED) :].decode(errors="replace").strip()
+                    self._on_fire(self.last_report)
 
 
 def _watch(pid: int, timeout: float, freeze: float, beat_r: int, report_w: int) -> None:
