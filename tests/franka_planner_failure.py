@@ -27,7 +27,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from tests.franka_servers import SimProcess
+from tests.franka_servers import RequestSim
 
 #: The environment variable naming the file the test writes its request to.
 REQUEST_ENV = "DRESSCAPTURE_TEST_PLANNER_FAILURES"
@@ -36,23 +36,13 @@ REQUEST_ENV = "DRESSCAPTURE_TEST_PLANNER_FAILURES"
 SPOILED_STATES = 5
 
 
-class PlannerFailureSim(SimProcess):
+class PlannerFailureSim(RequestSim):
     """:class:`SimProcess` whose servers spoil the start of as many position motions (Cartesian
     or joint) as asked."""
 
     script = Path(__file__).resolve()
-
-    def __init__(self, *args, **kwargs) -> None:  # type: ignore[no-untyped-def]
-        super().__init__(*args, **kwargs)
-        self.request = Path(f"{self._log}.planner-failures")
-        self.request.write_text("0")
-
-    def _start(self) -> None:
-        os.environ[REQUEST_ENV] = str(self.request)
-        try:
-            super()._start()
-        finally:
-            del os.environ[REQUEST_ENV]
+    request_env = REQUEST_ENV
+    initial = "0"
 
     def fail_next_motions(self, count: int) -> None:
         """Make franky's planner fail at the start of the next ``count`` Cartesian or joint

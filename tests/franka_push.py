@@ -17,28 +17,17 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from tests.franka_servers import SimProcess
+from tests.franka_servers import RequestSim
 
 #: The environment variable naming the file the test writes its request to.
 REQUEST_ENV = "DRESSCAPTURE_TEST_PUSH"
 
 
-class PushSim(SimProcess):
+class PushSim(RequestSim):
     """:class:`SimProcess` whose servers push a joint of an arm when asked."""
 
     script = Path(__file__).resolve()
-
-    def __init__(self, *args, **kwargs) -> None:  # type: ignore[no-untyped-def]
-        super().__init__(*args, **kwargs)
-        self.request = Path(f"{self._log}.push")
-        self.request.write_text("")
-
-    def _start(self) -> None:
-        os.environ[REQUEST_ENV] = str(self.request)
-        try:
-            super()._start()
-        finally:
-            del os.environ[REQUEST_ENV]
+    request_env = REQUEST_ENV
 
     def push(self, arm: int, joint: int, torque: float, cycles: int) -> None:
         """Add ``torque`` N m to joint ``joint`` (0-based) of arm ``arm`` (its index among the

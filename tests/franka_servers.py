@@ -124,6 +124,27 @@ class SimProcess:
             self.start()
 
 
+class RequestSim(SimProcess):
+    """:class:`SimProcess` whose server script (:attr:`script`) reads requests from a file the
+    test writes: its path in the environment variable :attr:`request_env`, the file starting
+    as ``initial``."""
+
+    request_env = ""
+    initial = ""
+
+    def __init__(self, *args, **kwargs) -> None:  # type: ignore[no-untyped-def]
+        super().__init__(*args, **kwargs)
+        self.request = Path(f"{self._log}.{self.request_env.lower()}")
+        self.request.write_text(self.initial)
+
+    def _start(self) -> None:
+        os.environ[self.request_env] = str(self.request)
+        try:
+            super()._start()
+        finally:
+            del os.environ[self.request_env]
+
+
 class IncompatibleServer:
     """A protocol-level server that rejects every libfranka client's version.
 

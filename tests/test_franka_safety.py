@@ -512,6 +512,24 @@ def test_the_stop_button_at_the_speed_cap_ramps_down_with_a_stop_motion(recordin
     assert ramp > 0.5 * bound  # a ramp, not a preempted (instant) stop
 
 
+def reachable_line(backend, start, cap: float, length: float, points: int):
+    """A replay plan of arm 1 along a straight ``length`` m line from ``start`` under ``cap``,
+    in the first of four horizontal directions the arm can reach from where the module's
+    earlier tests left it; and that direction."""
+    from dresscapture.errors import SafetyError
+    from dresscapture.replay import SafetyLimits, plan_replay
+
+    state = backend.read_state()
+    limits = SafetyLimits(speed_cap=cap, planning_fraction=0.96, acceleration=1.0, jerk=10.0)
+    for direction in np.array([[-1.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0]]):
+        line = start + np.linspace(0.0, length, points)[:, None] * direction
+        try:
+            return plan_replay(line[None], state, backend.info.arms, limits, arms=(0,)), direction
+        except SafetyError:
+            continue
+    pytest.fail(f"no {length} m line from {start.round(3).tolist()} is reachable")
+
+
 @pytest.mark.franky_sim
 @pytest.mark.timeout(HANG_GUARD)
 def test_the_stop_button_during_a_joint_path_at_the_cap_ramps_down_with_a_joint_stop(
@@ -522,25 +540,11 @@ def test_the_stop_button_during_a_joint_path_at_the_cap_ramps_down_with_a_joint_
     simulated arm, from where it was when ``stop()`` was called to where it came to rest, at
     about the 0.25 m/s cap, and held to the Cartesian stop law's distance at the same speed (the
     stop distance docs/real-arms.md states for holds)."""
-    from dresscapture.errors import SafetyError
-    from dresscapture.replay import SafetyLimits, plan_replay
-
     cap = 0.25
     with FrankaBackend(config(recording_pair.hosts, max_speed=cap)) as backend:
         backend.set_mode(Mode.HOLD)
         start = wait_still(backend, 0)
-        state = backend.read_state()
-        limits = SafetyLimits(speed_cap=cap, planning_fraction=0.96, acceleration=1.0, jerk=10.0)
-        # A 0.3 m straight line the arm can reach from where the module's earlier tests left it.
-        for direction in np.array([[-1.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0]]):
-            line = start + np.linspace(0.0, 0.3, 200)[:, None] * direction
-            try:
-                plan = plan_replay(line[None], state, backend.info.arms, limits, arms=(0,))
-                break
-            except SafetyError:
-                continue
-        else:
-            pytest.fail(f"no 0.3 m line from {start.round(3).tolist()} is reachable")
+        plan, direction = reachable_line(backend, start, cap, 0.3, 200)
         backend.follow(plan.path)
         along = (plan.path.positions[0] - start) @ direction
         cruise_from = float(plan.path.times[np.argmax(along > 0.1)])
@@ -883,24 +887,11 @@ def test_a_stall_of_the_whole_program_during_a_replay_freezes_it_and_stops_both_
     stall, whichever is recorded first — and both arms are halted, long before the path's end."""
     import ctypes
 
-    from dresscapture.errors import SafetyError
-    from dresscapture.replay import SafetyLimits, plan_replay
-
     cap = 0.05
     with FrankaBackend(config(recording_pair.hosts, max_speed=cap)) as backend:
         backend.set_mode(Mode.HOLD)
         start = wait_still(backend, 0)
-        state = backend.read_state()
-        limits = SafetyLimits(speed_cap=cap, planning_fraction=0.96, acceleration=1.0, jerk=10.0)
-        for direction in np.array([[-1.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0]]):
-            line = start + np.linspace(0.0, 0.15, 100)[:, None] * direction
-            try:
-                plan = plan_replay(line[None], state, backend.info.arms, limits, arms=(0,))
-                break
-            except SafetyError:
-                continue
-        else:
-            pytest.fail(f"no 0.15 m line from {start.round(3).tolist()} is reachable")
+        plan, _ = reachable_line(backend, start, cap, 0.15, 100)
         backend.follow(plan.path)
         wait_robot_time(backend, 0.3)
         began = time.monotonic()
