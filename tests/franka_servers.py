@@ -98,6 +98,7 @@ class SimProcess:
                 [sys.executable, "-u", str(self.script), *self.hosts],
                 stdout=out,
                 stderr=subprocess.STDOUT,
+                env={**os.environ, PARENT_ENV: str(os.getpid())},
             )
         deadline = time.monotonic() + self.start_timeout
         while time.monotonic() < deadline:
@@ -364,6 +365,13 @@ def wait_still(backend, arm: int, *, target=None, tolerance: float = 0.001) -> n
     return state.arms[arm].ee_position
 
 
+#: How the operator's hand moves an arm in the tests (:func:`move_arm`): speed cap (m/s, the
+#: hard maximum), acceleration (m/s^2) and jerk (m/s^3), brisker than a replay's defaults
+#: (0.1 m/s, 0.25 m/s^2, 1 m/s^3). The simulated robots run slower than real time, several
+#: times slower on a busy machine, so every robot second a test spends costs it more.
+OPERATOR_HAND = {"speed_cap": 0.25, "acceleration": 1.0, "jerk": 4.0}
+
+
 def move_arm(backend, arm: int, target: np.ndarray) -> None:
     """What an operator's hand does in the tests: bring ``arm``'s end effector to ``target``.
 
@@ -381,7 +389,7 @@ def move_arm(backend, arm: int, target: np.ndarray) -> None:
     steps = np.linspace(0.0, 1.0, 60)[:, None]
     plan = plan_replay(
         (start + steps * (np.asarray(target) - start))[None], state, backend.info.arms,
-        SafetyLimits(), arms=(arm,),
+        SafetyLimits(**OPERATOR_HAND), arms=(arm,),
     )  # fmt: skip
     backend.follow(plan.path)
     _wait_on_robot_clock(
@@ -430,11 +438,33 @@ def base_pose(index: int) -> np.ndarray:
     return pose
 
 
+#: Environment variable with the process id of the test run that started a server.
+PARENT_ENV = "FRANKY_SIM_PARENT"
+
+
+def _die_with_parent() -> None:
+    """Have the kernel kill this server when the test run that started it ends, however it
+    ends: pytest-timeout's thread method and the hang guard exit the run with ``os._exit``,
+    which runs no fixture's teardown, and a server left behind would keep a core busy
+    (``PR_SET_PDEATHSIG``, Linux; elsewhere nothing changes)."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0) != 0:
+        return
+    if os.getppid() != int(os.environ.get(PARENT_ENV, os.getppid())):
+        os._exit(0)  # the run ended before the signal was asked for
+
+
 def _serve(hosts: list[str]) -> None:
     """Run franky-sim's MuJoCo simulation with one FR3 per host until killed."""
     from franky_sim import SimulationServer
     from franky_sim.mujoco_simulator import MujocoSimulator
 
+    _die_with_parent()
     # A real control box is dedicated hardware; a simulated one sharing two cores with the test
     # runs at the most urgent normal priority where permitted (before it starts its threads,
     # which inherit it), so the test's load slows it less (see SERVER_NICE).
