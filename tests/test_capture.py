@@ -58,18 +58,19 @@ def _seq_gaps(path):
     return int(np.sum(np.diff(seq) - 1)), seq
 
 
-def test_thirty_seconds_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
+def test_twelve_seconds_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
+    # The keypoints touched, then a demonstration; ten minutes of it are the soak test below.
     store = SessionStore(tmp_path)
-    dresser = SyntheticDresser.for_seed(4, demo_duration=26.0)
+    dresser = SyntheticDresser.for_seed(4, demo_duration=8.0)
     updates: list[LiveUpdate] = []
     with _recording_priority():
-        result = _record(store, 30.0, driver=dresser, observer=updates.append)
+        result = _record(store, 12.0, driver=dresser, observer=updates.append)
     stats = result.stats
     with capsys.disabled():
         print(f"\n[capture] {result.summary_line()}")
     assert stats.ended is EndReason.COMPLETED
     assert stats.dropped_queue == 0 and stats.missing_cycles == 0
-    assert stats.samples >= 29_900
+    assert stats.samples >= 11_900
     assert stats.max_gap == pytest.approx(0.001, abs=1e-9)
     session = read_session(result.path)
     check_message_indexes(result.path)
