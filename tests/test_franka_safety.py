@@ -929,6 +929,62 @@ def test_a_stall_of_the_whole_program_during_a_replay_freezes_it_and_stops_both_
 
 @pytest.mark.franky_sim
 @pytest.mark.timeout(180)
+def test_a_replay_whose_watch_stops_judging_is_halted_by_the_state_readers(recording_pair):
+    """The replay's watch hangs in its hook for 3 s in the middle of a replay (0.15 m at
+    5 cm/s) while the rest of the program runs on: the state readers, finding nothing drained
+    for ``unwatched_limit``, record the fault and halt both arms while the watch still hangs;
+    the replay then ends with that error, and the arms recover. The watchdog never fires: the
+    program ran."""
+    from dresscapture.replay import EndReason, Replay
+
+    cap = 0.05
+    hang = 3.0
+    with FrankaBackend(config(recording_pair.hosts, max_speed=cap)) as backend:
+        backend.set_mode(Mode.HOLD)
+        start = wait_still(backend, 0)
+        plan, _ = reachable_line(backend, start, cap, 0.15, 100)
+        left, right = backend._arms
+        seen: dict[str, float] = {}
+        stops: list[str] = []  # how the readers halted the arms (the replay's stop follows)
+
+        def watch_hangs(states) -> None:
+            seen.setdefault("first", states[0].time)
+            if "hung" in seen or states[-1].time - seen["first"] < 0.3:
+                return
+            began = seen["hung"] = time.monotonic()
+            while time.monotonic() - began < hang:
+                moving = left.in_motion.is_set() or right.in_motion.is_set()
+                if "halted" not in seen and backend.fault is not None and not moving:
+                    seen["halted"] = time.monotonic() - began
+                    stops.extend(arm.last_stop_motion for arm in (left, right))
+                time.sleep(0.01)
+
+        result = Replay(backend, plan, on_states=watch_hangs).run(timeout=120.0)
+        deadline = time.monotonic() + 2 * STOP_TIMEOUT + NO_PROGRESS
+        while any(arm.in_motion.is_set() or arm.robot.is_in_control for arm in (left, right)):
+            assert time.monotonic() < deadline, "an arm still runs its motion"
+            time.sleep(0.01)
+        rest = left.latest.ee_position
+        fired, limit = backend._deadman.fired, backend.unwatched_limit
+        backend.recover()
+        backend.set_mode(Mode.HOLD)
+        wait_robot_time(backend, 0.1)
+        assert backend.fault is None
+    print(f"halted {seen.get('halted')} s into the watch's {hang} s hang; {result.message}")
+    assert result.reason is EndReason.ERROR
+    assert result.message.startswith("nothing in this program judged the running replay's")
+    assert "both arms were stopped" in result.message
+    unjudged = float(result.message.split("states for ")[1].split(" ms")[0]) / 1000.0
+    assert limit < unjudged < hang
+    assert "halted" in seen and limit <= seen["halted"] < hang, seen
+    assert fired == 0
+    assert stops == ["JointStopMotion", "CartesianStopMotion"]
+    short = float(np.linalg.norm(plan.path.positions[0, -1] - rest))
+    assert short > 0.03, f"the replay ran on to {short * 1000:.0f} mm from its end"
+
+
+@pytest.mark.franky_sim
+@pytest.mark.timeout(180)
 def test_mode_changes_end_the_motions_with_franky_stop_motions(recording_pair):
     with FrankaBackend(config(recording_pair.hosts)) as backend:
         backend.set_mode(Mode.GUIDING)

@@ -29,6 +29,7 @@ from dresscapture.errors import BackendError, SafetyError
 from dresscapture.replay.planning import ReplayPlan
 from dresscapture.replay.watch import EndReason, Watch
 from dresscapture.robots.base import Backend, RobotState, arm_label
+from dresscapture.scheduling import raise_scheduling, restore_scheduling, scheduling
 
 FloatArray = NDArray[np.float64]
 
@@ -112,7 +113,20 @@ class Replay:
         """Execute the plan and block until it ends; see :class:`ReplayResult`.
 
         Raises :class:`SafetyError` (nothing moved) if the arms are no longer at the plan's start.
+        The calling thread watches the motion: it runs at the backend's consumer priority
+        meanwhile (:attr:`Backend.consumer_priority`), and the backend halts the arms should it
+        stop draining their states (:meth:`Backend.watch_drains`).
         """
+        saved = scheduling()
+        raised = raise_scheduling(self.backend.consumer_priority)
+        try:
+            return self._run(timeout)
+        finally:
+            self.backend.watch_drains(False)
+            if raised:
+                restore_scheduling(saved)
+
+    def _run(self, timeout: float | None) -> ReplayResult:
         plan, backend = self.plan, self.backend
         backend.require_connected()
         _require_rest(backend, plan.path.arms)
@@ -141,6 +155,7 @@ class Replay:
             if not self._stop_requested.is_set():
                 try:
                     backend.follow(plan.path)
+                    backend.watch_drains(True)
                 except BaseException as error:
                     refused = error
         if refused is not None:

@@ -366,6 +366,12 @@ class Backend(ABC):
         """
         return 0
 
+    def watch_drains(self, on: bool) -> None:  # noqa: B027 - optional hook, a no-op by default
+        """Tell the backend whether a caller now judges every state it drains (a replay's
+        watch), so that it drains at least every few control cycles; see
+        :meth:`FrankaBackend.watch_drains`. A backend whose arms cannot run on unwatched
+        (this default) ignores it."""
+
     @abstractmethod
     def connect(self) -> None:
         """Open the connection (start the simulation); raise :class:`BackendError` if impossible."""

@@ -113,6 +113,10 @@ class FrankaBackend(Backend):
         self._stopper: StopThread | None = None
         self._deadman: Deadman | None = None
         self._last_beat = 0.0
+        self._drains_watched = False
+        """Whether a caller judges every state it drains and must drain often
+        (:meth:`watch_drains`)."""
+        self._last_drain = 0.0
         self.last_stop: StopReport | None = None
         self._saved_switch = sys.getswitchinterval()
         self.reports: Path | None = None
@@ -240,6 +244,7 @@ class FrankaBackend(Backend):
             # need the interpreter lock), so its checks run too.
             self._last_beat = read_at
             self._beat()
+            self._check_watched(read_at)
         with self._ready:
             pairs = self._pairing.add(index, ms, state, read_at)
             if not pairs:
@@ -290,6 +295,41 @@ class FrankaBackend(Backend):
         """Tell the watchdog this program runs, and whether a replay moves the arms."""
         if self._deadman is not None:
             self._deadman.beat(any(mode is Mode.FOLLOW for mode in self._modes))
+
+    def watch_drains(self, on: bool) -> None:
+        """While ``on``, hold the caller to draining at least every :attr:`unwatched_limit` s
+        as long as an arm follows a path.
+
+        A replay's watch judges every state it drains (the guard band, the speed cap, the
+        workspace); the state readers run on in their own threads whatever that watch does. If
+        its thread stops draining — it hangs in a hook, waits on a lock, or is starved of time
+        — while the arms move, nothing judges the motion: the readers then record the fault
+        and halt every arm (:meth:`_check_watched`), and the watch's next drain raises it. The
+        whole program stalling, readers included, is the watchdog's case
+        (:mod:`~dresscapture.robots.franka.deadman`).
+        """
+        self._last_drain = time.monotonic()
+        self._drains_watched = on
+
+    @property
+    def unwatched_limit(self) -> float:
+        """How long a watched replay may go without a drain before every arm is halted, s: the
+        watchdog's ``watchdog_timeout`` (at the 0.25 m/s cap an arm goes at most 12.5 cm
+        unjudged), or :attr:`program_stall` where no watchdog runs."""
+        limit = self.config.watchdog_timeout
+        return self.program_stall if limit is None else limit
+
+    def _check_watched(self, now: float) -> None:
+        """In a state reader's thread: record a fault of this program and halt every arm when
+        a watched replay's caller has not drained for :attr:`unwatched_limit` s."""
+        if not self._drains_watched or self._fault is not None:
+            return
+        if not any(mode is Mode.FOLLOW for mode in self._modes):
+            return
+        unwatched = now - self._last_drain
+        if unwatched > self.unwatched_limit:
+            self._drains_watched = False
+            self._on_fault(0, messages.explain_unwatched(unwatched), robot_alive=True)
 
     def _check_fresh(self) -> None:
         """Record a lost connection for an arm whose reader has waited on the robot for more
@@ -350,6 +390,7 @@ class FrankaBackend(Backend):
         ``timeout`` passed, then returns what there is; raises the recorded fault, if any.
         """
         self.require_connected()
+        self._last_drain = time.monotonic()
         self._check_fresh()
         with self._ready:
             if len(self._buffer) < _NOTIFY_BATCH and self._fault is None and timeout > 0:

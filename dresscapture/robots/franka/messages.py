@@ -148,6 +148,18 @@ def explain_frozen(report: str) -> BackendError:
     )
 
 
+def explain_unwatched(seconds: float) -> BackendError:
+    """The replay's watch stopped draining states while the arms moved
+    (:meth:`~dresscapture.robots.franka.backend.FrankaBackend.watch_drains`)."""
+    return BackendError(
+        f"nothing in this program judged the running replay's states for {seconds * 1000:.0f} "
+        "ms (the replay's watch hung or was starved of time) while the arms moved: the program "
+        "stalled, not the robots; both arms were stopped. Close what else loads the computer "
+        "(see the real-time set-up in docs/real-arms.md), then run `dresscapture robot recover` "
+        "(the app: Recover arms) to reconnect"
+    )
+
+
 def is_preemption(error: BaseException) -> bool:
     """True for the exception libfranka raises when a motion was stopped by ``stop()``.
 
