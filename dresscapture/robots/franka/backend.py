@@ -653,6 +653,13 @@ class FrankaBackend(Backend):
             self.close()
             self.connect()
             return
+        for arm in self._arms:
+            if arm.commanded:
+                # A motion the fault's halt did not end: a hold restarted after a planner
+                # failure while the other arm's fault halted it. Recovering under it would
+                # leave it running, and the next mode's motion would be refused.
+                _log.warning("arm %r still ran a motion at recovery; stopping it", arm.name)
+                arm.halt()
         failed = [arm.name for arm in self._arms if not arm.recover()]
         if failed:
             raise BackendError(
