@@ -512,6 +512,23 @@ def test_the_stop_button_at_the_speed_cap_ramps_down_with_a_stop_motion(recordin
     assert ramp > 0.5 * bound  # a ramp, not a preempted (instant) stop
 
 
+def wait_arms_at_rest(backend) -> None:
+    """Wait until neither arm runs a motion of ours, within each halt's stop motion's and
+    robot.stop()'s timeouts."""
+    deadline = time.monotonic() + 2 * STOP_TIMEOUT + NO_PROGRESS
+    while any(arm.in_motion.is_set() or arm.robot.is_in_control for arm in backend._arms):
+        assert time.monotonic() < deadline, "an arm still runs its motion"
+        time.sleep(0.01)
+
+
+def recover_and_hold(backend) -> None:
+    """Recover from the fault, and check that the pair holds again without one."""
+    backend.recover()
+    backend.set_mode(Mode.HOLD)
+    wait_robot_time(backend, 0.1)
+    assert backend.fault is None
+
+
 def reachable_line(backend, start, cap: float, length: float, points: int):
     """A replay plan of arm 1 along a straight ``length`` m line from ``start`` under ``cap``,
     in the first of four horizontal directions the arm can reach from where the module's
@@ -858,19 +875,14 @@ def test_a_state_reader_that_stops_halts_both_arms_its_own_too(recording_pair, r
             # Both motions end: the stalled arm's robot holds no motion of ours any more. The
             # fault is recorded before the arms are halted (a failing reader halts them from its
             # own thread), each halt within its stop motion's and robot.stop()'s timeouts.
-            deadline = time.monotonic() + 2 * STOP_TIMEOUT + NO_PROGRESS
-            while any(arm.in_motion.is_set() or arm.robot.is_in_control for arm in (left, right)):
-                assert time.monotonic() < deadline, "an arm still runs its motion"
-                time.sleep(0.01)
+            wait_arms_at_rest(backend)
             assert [arm.last_stop_motion for arm in (left, right)] == ["CartesianStopMotion"] * 2
         finally:
             release.set()
             del left._hand_on
         # Recovery reconnects (the reader stopped), and the pair holds again.
-        backend.recover()
-        backend.set_mode(Mode.HOLD)
-        wait_robot_time(backend, 0.1)
-        assert backend.fault is None and all(arm.in_motion.is_set() for arm in (left, right))
+        recover_and_hold(backend)
+        assert all(arm.in_motion.is_set() for arm in (left, right))
 
 
 @pytest.mark.franky_sim
@@ -902,17 +914,11 @@ def test_a_stall_of_the_whole_program_during_a_replay_freezes_it_and_stops_both_
                 backend.drain(timeout=0.05)
         text = str(caught.value)
         left, right = backend._arms
-        deadline = time.monotonic() + 2 * STOP_TIMEOUT + NO_PROGRESS
-        while any(arm.in_motion.is_set() or arm.robot.is_in_control for arm in (left, right)):
-            assert time.monotonic() < deadline, "an arm still runs its motion"
-            time.sleep(0.01)
+        wait_arms_at_rest(backend)
         rest = left.latest.ee_position
         fired, report = backend._deadman.fired, backend._deadman.last_report
         stops = [arm.last_stop_motion for arm in (left, right)]
-        backend.recover()
-        backend.set_mode(Mode.HOLD)
-        wait_robot_time(backend, 0.1)
-        assert backend.fault is None
+        recover_and_hold(backend)
     print(f"stalled {stalled:.2f} s, frozen {fired} times ({report}); the fault: {text}")
     assert fired >= 1
     assert report.startswith(f"the program driving the arms (process {os.getpid()}) did not ")
@@ -960,16 +966,10 @@ def test_a_replay_whose_watch_stops_judging_is_halted_by_the_state_readers(recor
                 time.sleep(0.01)
 
         result = Replay(backend, plan, on_states=watch_hangs).run(timeout=120.0)
-        deadline = time.monotonic() + 2 * STOP_TIMEOUT + NO_PROGRESS
-        while any(arm.in_motion.is_set() or arm.robot.is_in_control for arm in (left, right)):
-            assert time.monotonic() < deadline, "an arm still runs its motion"
-            time.sleep(0.01)
+        wait_arms_at_rest(backend)
         rest = left.latest.ee_position
         fired, limit = backend._deadman.fired, backend.unwatched_limit
-        backend.recover()
-        backend.set_mode(Mode.HOLD)
-        wait_robot_time(backend, 0.1)
-        assert backend.fault is None
+        recover_and_hold(backend)
     print(f"halted {seen.get('halted')} s into the watch's {hang} s hang; {result.message}")
     assert result.reason is EndReason.ERROR
     assert result.message.startswith("nothing in this program judged the running replay's")
