@@ -343,6 +343,17 @@ def _wait_on_robot_clock(backend, done, what: str, robot_timeout: float = math.i
     return state
 
 
+def wait_arms_at_rest(backend) -> None:
+    """Wait until neither arm runs a motion of ours, within each halt's stop motion's and
+    robot.stop()'s timeouts."""
+    from dresscapture.robots.franka.arm import STOP_TIMEOUT
+
+    deadline = time.monotonic() + 2 * STOP_TIMEOUT + NO_PROGRESS
+    while any(arm.in_motion.is_set() or arm.robot.is_in_control for arm in backend._arms):
+        assert time.monotonic() < deadline, "an arm still runs its motion"
+        time.sleep(0.01)
+
+
 def wait_still(backend, arm: int, *, target=None, tolerance: float = 0.001) -> np.ndarray:
     """Wait until ``arm``'s end effector is at rest (and within ``tolerance`` m of ``target``).
 

@@ -25,6 +25,7 @@ from tests.franka_servers import (
     HANG_GUARD,
     STALL_TIMEOUT,
     base_pose,
+    wait_arms_at_rest,
     wait_still,
     wall_timeout,
 )
@@ -166,3 +167,35 @@ def test_a_replay_the_planner_keeps_failing_in_ends_with_the_arms_error(failing_
     assert backend._arms[0].replay_restarts == REPLAY_RESTARTS
     assert failing_pair.failures_left() == 0
     assert backend.motion_finished()  # ended by the fault, which the replay then reports
+
+
+def test_recovery_ends_a_motion_the_faults_halt_left_running(failing_pair, backend):
+    """A hold restarted while the other arm's fault halts it.
+
+    Arm 1's hold keeps failing and becomes the fault, whose halt stops arm 2. When arm 2's reader
+    restarts arm 2's hold (its own planner failure) just as that halt's stop goes out, the halt
+    fails and the restarted hold runs on under the recorded fault. A busy computer found it
+    (arm 2's restart and the halt within a control cycle); here the restart comes at a known
+    moment, after the halt. Recovery must end that hold ramped down, else recovering under it
+    leaves the robot refusing the next mode's motion ("Attempted to start multiple motions").
+    """
+    first, other = backend._arms
+    backend.set_mode(Mode.GUIDING)
+    wait_still(backend, 0)
+    limit = wall_timeout(backend, 2.0)
+    failing_pair.fail_next_motions(HOLD_RESTARTS + 1)  # arm 1's hold and each of its restarts
+    backend.set_mode(Mode.HOLD, arms=(0,))
+    error = wait_for_fault(backend, 2.0, limit)
+    assert error is not None and "arm 'left'" in str(error)
+    assert first.hold_restarts == HOLD_RESTARTS and failing_pair.failures_left() == 0
+    wait_arms_at_rest(backend)  # the fault's halt ended arm 2's guiding
+    assert other.last_stop_motion == "TorqueStopMotion"
+    other.start_hold()  # the restart that raced the halt, as FrankaArm._restart_hold starts it
+    assert other.commanded and backend.fault == str(error)
+    backend.recover()
+    assert backend.fault is None
+    assert not other.commanded and other.last_stop_motion == "CartesianStopMotion"
+    limit = wall_timeout(backend, 0.5)
+    backend.set_mode(Mode.HOLD)
+    assert wait_for_fault(backend, 0.5, limit) is None
+    assert all(arm.in_motion.is_set() and arm.holding for arm in backend._arms)

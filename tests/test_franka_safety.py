@@ -25,7 +25,6 @@ from dresscapture.errors import BackendError
 from dresscapture.kinematics import ArmKinematics
 from dresscapture.robots.base import Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
-from dresscapture.robots.franka.arm import STOP_TIMEOUT
 from dresscapture.robots.franka.collision import CollisionBehavior, CollisionThresholds
 from dresscapture.robots.franka.end_effector import (
     EndEffector,
@@ -41,10 +40,10 @@ from dresscapture.robots.franka.robot_file import FORMAT_VERSION, load_robot_fil
 from tests.franka_recording import RecordingSim, generator_output
 from tests.franka_servers import (
     HANG_GUARD,
-    NO_PROGRESS,
     STALL_TIMEOUT,
     base_pose,
     move_arm,
+    wait_arms_at_rest,
     wait_robot_time,
     wait_still,
     wall_timeout,
@@ -510,15 +509,6 @@ def test_the_stop_button_at_the_speed_cap_ramps_down_with_a_stop_motion(recordin
     assert travelled < 0.9 * length  # stopped, not finished
     assert ramp <= 1.05 * bound, f"stop ramp {ramp * 1000:.1f} mm > {bound * 1000:.1f} mm"
     assert ramp > 0.5 * bound  # a ramp, not a preempted (instant) stop
-
-
-def wait_arms_at_rest(backend) -> None:
-    """Wait until neither arm runs a motion of ours, within each halt's stop motion's and
-    robot.stop()'s timeouts."""
-    deadline = time.monotonic() + 2 * STOP_TIMEOUT + NO_PROGRESS
-    while any(arm.in_motion.is_set() or arm.robot.is_in_control for arm in backend._arms):
-        assert time.monotonic() < deadline, "an arm still runs its motion"
-        time.sleep(0.01)
 
 
 def recover_and_hold(backend) -> None:
