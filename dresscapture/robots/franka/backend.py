@@ -291,10 +291,15 @@ class FrankaBackend(Backend):
         program, every arm halted (their robots stopped the motion while it was frozen)."""
         self._on_fault(0, messages.explain_frozen(report), robot_alive=True)
 
+    @property
+    def _following(self) -> bool:
+        """A replay moves an arm."""
+        return any(mode is Mode.FOLLOW for mode in self._modes)
+
     def _beat(self) -> None:
         """Tell the watchdog this program runs, and whether a replay moves the arms."""
         if self._deadman is not None:
-            self._deadman.beat(any(mode is Mode.FOLLOW for mode in self._modes))
+            self._deadman.beat(self._following)
 
     def watch_drains(self, on: bool) -> None:
         """While ``on``, hold the caller to draining at least every :attr:`unwatched_limit` s
@@ -324,7 +329,7 @@ class FrankaBackend(Backend):
         a watched replay's caller has not drained for :attr:`unwatched_limit` s."""
         if not self._drains_watched or self._fault is not None:
             return
-        if not any(mode is Mode.FOLLOW for mode in self._modes):
+        if not self._following:
             return
         unwatched = now - self._last_drain
         if unwatched > self.unwatched_limit:
