@@ -38,7 +38,6 @@ arm's centre line (:func:`encircles`).
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -388,34 +387,41 @@ def circumference(ring: ArrayLike) -> float:
     return float(np.sum(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``np.cross`` over the last axis (of length 3), broadcast, without its axis handling (a
+    tenth of its cost on small arrays; the same products, the same result)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def linking_number(ring: ArrayLike, line: ArrayLike) -> int:
     """Signed number of times the polyline ``line`` (K, 3) passes through the closed ``ring``.
 
     The ring (M, 3) is spanned by the fan of triangles from its centroid; each segment of the
     polyline crossing a triangle counts ±1 by direction. With both ends of the line outside the
     ring's convex hull this is the linking number of the ring with the line closed far away.
+    The twin counts it every few control cycles (the fall-off check): every segment against
+    every triangle at once.
     """
     pts = np.asarray(ring, dtype=np.float64)
     path = np.asarray(line, dtype=np.float64)
     centroid = pts.mean(axis=0)
-    e1 = pts - centroid
+    e1 = pts - centroid  # (M, 3): triangle i is (centroid, pts[i], pts[i + 1])
     e2 = np.roll(pts, -1, axis=0) - centroid
-    normals = np.cross(e1, e2)
-    total = 0
-    for p, q in itertools.pairwise(path):
-        # Segment p -> q against every fan triangle (centroid, b_i, b_i+1) at once:
-        # solve p + t (q - p) = centroid + u e1 + v e2 by Cramer's rule.
-        d = q - p
-        det = -(normals @ d)
-        ok = np.abs(det) > 1e-15
-        det = np.where(ok, det, 1.0)
-        s = p - centroid
-        t = (normals @ s) / det
-        u = -(np.cross(s, e2) @ d) / det
-        v = -(np.cross(e1, s) @ d) / det
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t < 1)
-        total += int(np.sum(np.sign(normals[hit] @ d)))
-    return total
+    normals = _cross(e1, e2)
+    # Segment p -> p + d against triangle (centroid, e1, e2), (S, M) at once: solve
+    # p + t d = centroid + u e1 + v e2 by Cramer's rule.
+    d = np.diff(path, axis=0)  # (S, 3)
+    s = path[:-1] - centroid
+    along = d @ normals.T
+    ok = np.abs(along) > 1e-15
+    det = np.where(ok, -along, 1.0)
+    t = (s @ normals.T) / det
+    u = -np.einsum("smk,sk->sm", _cross(s[:, None, :], e2[None, :, :]), d) / det
+    v = -np.einsum("smk,sk->sm", _cross(e1[None, :, :], s[:, None, :]), d) / det
+    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t < 1)
+    return int(np.sum(np.sign(along[hit])))
 
 
 def encircles(ring: ArrayLike, line: ArrayLike) -> bool:
