@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib.util
-import time
 
 import mujoco
 import numpy as np
@@ -139,11 +138,21 @@ def test_ik_refuses_unreachable_targets_clearly(kin):
         kin.ik(np.zeros(4), kin.HOME)
     with pytest.raises(KinematicsError, match="finite"):
         kin.fk([0, 0, np.nan, -1, 0, 1, 0])
-    # Giving up is bounded: every start runs a bounded number of short steps.
-    start = time.perf_counter()
-    with pytest.raises(KinematicsError, match="mm"):
-        kin.ik(kin.fk(kin.HOME) + _offset(1.2), kin.HOME)
-    assert time.perf_counter() - start < 5.0
+    # Giving up is bounded: every start runs a bounded number of short steps (counted as the
+    # forward kinematics it evaluates, not timed: a busy machine is slow, not unbounded).
+    far = kin.fk(kin.HOME) + _offset(1.2)
+    poses = []
+    pose = kin._pose
+    kin._pose = lambda q: poses.append(1) or pose(q)
+    try:
+        with pytest.raises(KinematicsError, match="mm"):
+            kin.ik(far, kin.HOME, max_iterations=300, attempts=10)
+    finally:
+        del kin._pose
+    # Each start's iterations plus its error check, one more start for the position-first
+    # solve, and the final error report.
+    print(f"an unreachable target: gave up after {len(poses)} forward kinematics")
+    assert 0 < len(poses) <= 10 * (300 + 1) + 300 + 1
 
 
 def _offset(dx: float) -> np.ndarray:
