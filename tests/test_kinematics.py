@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+from unittest import mock
 
 import mujoco
 import numpy as np
@@ -141,18 +142,15 @@ def test_ik_refuses_unreachable_targets_clearly(kin):
     # Giving up is bounded: every start runs a bounded number of short steps (counted as the
     # forward kinematics it evaluates, not timed: a busy machine is slow, not unbounded).
     far = kin.fk(kin.HOME) + _offset(1.2)
-    poses = []
-    pose = kin._pose
-    kin._pose = lambda q: poses.append(1) or pose(q)
-    try:
-        with pytest.raises(KinematicsError, match="mm"):
-            kin.ik(far, kin.HOME, max_iterations=300, attempts=10)
-    finally:
-        del kin._pose
+    with (
+        mock.patch.object(kin, "_pose", wraps=kin._pose) as pose,
+        pytest.raises(KinematicsError, match="mm"),
+    ):
+        kin.ik(far, kin.HOME, max_iterations=300, attempts=10)
     # Each start's iterations plus its error check, one more start for the position-first
     # solve, and the final error report.
-    print(f"an unreachable target: gave up after {len(poses)} forward kinematics")
-    assert 0 < len(poses) <= 10 * (300 + 1) + 300 + 1
+    print(f"an unreachable target: gave up after {pose.call_count} forward kinematics")
+    assert 0 < pose.call_count <= 10 * (300 + 1) + 300 + 1
 
 
 def _offset(dx: float) -> np.ndarray:
