@@ -1,12 +1,13 @@
 """A Foxglove WebSocket client for the live-view tests, in a process of its own.
 
-    python tests/live_client.py PORT SECONDS [--topics /a,/b] [--read-delay S]
+    python tests/live_client.py PORT SECONDS [--topics /a,/b] [--read-delay S] [--old-name]
 
 Connects the way Foxglove does (``Sec-WebSocket-Protocol`` offering ``foxglove.websocket.v1``
 and ``foxglove.sdk.v1``, the name foxglove-sdk's server answers to; the protocol is the same),
 subscribes to every advertised channel (or ``--topics``), reads for SECONDS and prints a JSON
 line: the negotiated subprotocol and the messages and bytes received per topic. With
 ``--read-delay`` it sleeps that long after every message: a client too slow for the stream.
+With ``--old-name`` it offers only ``foxglove.websocket.v1``, as older Foxglove clients do.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ def main() -> None:
     parser.add_argument("seconds", type=float)
     parser.add_argument("--topics", default="")
     parser.add_argument("--read-delay", type=float, default=0.0)
+    parser.add_argument("--old-name", action="store_true")
     args = parser.parse_args()
     wanted = set(filter(None, args.topics.split(",")))
     topic_of: dict[int, str] = {}
@@ -36,7 +38,8 @@ def main() -> None:
     sizes: dict[str, int] = {}
     next_id = 1
     deadline = time.monotonic() + args.seconds
-    with connect(f"ws://127.0.0.1:{args.port}", subprotocols=SUBPROTOCOLS, max_size=None) as ws:  # type: ignore[arg-type]
+    offered = SUBPROTOCOLS[:1] if args.old_name else SUBPROTOCOLS
+    with connect(f"ws://127.0.0.1:{args.port}", subprotocols=offered, max_size=None) as ws:  # type: ignore[arg-type]
         while (left := deadline - time.monotonic()) > 0:
             try:
                 frame = ws.recv(timeout=min(left, 0.5))

@@ -79,7 +79,16 @@ def _first_message(ws, subscription):
     return log_time, frame[13:]
 
 
-def test_a_client_subscribes_to_robot_state_and_decodes_it_with_the_advertised_schema(tmp_path):
+@pytest.mark.parametrize(
+    ("offered", "negotiated"),
+    [
+        (SUBPROTOCOLS, "foxglove.sdk.v1"),  # current Foxglove: both names, the SDK picks its own
+        (["foxglove.websocket.v1"], "foxglove.websocket.v1"),  # older clients: the old name only
+    ],
+)
+def test_a_client_subscribes_to_robot_state_and_decodes_it_with_the_advertised_schema(
+    tmp_path, offered, negotiated
+):
     store = SessionStore(tmp_path)
     with LiveServer(port=0) as live, SyntheticBackend() as robot:
         robot.set_mode(Mode.GUIDING)
@@ -87,8 +96,8 @@ def test_a_client_subscribes_to_robot_state_and_decodes_it_with_the_advertised_s
         recorder.start()
         try:
             time.sleep(0.3)  # the person's arm is written at the start, before anyone watches
-            with connect(f"ws://127.0.0.1:{live.port}", subprotocols=SUBPROTOCOLS) as ws:
-                assert ws.subprotocol == "foxglove.sdk.v1"  # foxglove-sdk's name of the protocol
+            with connect(f"ws://127.0.0.1:{live.port}", subprotocols=offered) as ws:
+                assert ws.subprotocol == negotiated
                 info = _until(ws, lambda f: isinstance(f, dict) and f.get("op") == "serverInfo")
                 assert info["name"] == "dresscapture"
                 state_channel, arm_channel = _advertised(ws, sc.ROBOT_STATE, "/scene/arm")
@@ -114,9 +123,12 @@ def test_a_client_subscribes_to_robot_state_and_decodes_it_with_the_advertised_s
     assert recorded[log_time] == payload, "the live message is the recorded one"
 
 
-def test_a_client_that_only_offers_the_old_subprotocol_name_is_refused():
-    with LiveServer(port=0) as live, pytest.raises(InvalidStatus, match="400"):
-        connect(f"ws://127.0.0.1:{live.port}", subprotocols=["foxglove.websocket.v1"])
+def test_a_client_that_offers_neither_name_of_the_protocol_is_refused():
+    with LiveServer(port=0) as live:
+        with pytest.raises(InvalidStatus, match="400"):
+            connect(f"ws://127.0.0.1:{live.port}", subprotocols=["chat"])  # type: ignore[list-item]
+        with connect(f"ws://127.0.0.1:{live.port}", subprotocols=SUBPROTOCOLS) as ws:
+            assert ws.subprotocol == "foxglove.sdk.v1", "a refused client leaves the port working"
 
 
 def test_a_port_in_use_is_a_clear_error():
@@ -141,7 +153,7 @@ def test_subscribed_clients_fast_and_slow_never_cost_the_recording_a_sample(tmp_
         recorder = Recorder(robot, store, trial=TRIAL, driver=dresser, live=live)
         recorder.start()
         fast = _client(live.port, seconds + 4)
-        slow = _client(live.port, seconds + 4, "--read-delay", "0.02")
+        slow = _client(live.port, seconds + 4, "--read-delay", "0.02", "--old-name")
         try:
             recorder.wait(timeout=seconds)
         finally:
@@ -157,6 +169,7 @@ def test_subscribed_clients_fast_and_slow_never_cost_the_recording_a_sample(tmp_
     assert stats.dropped_queue == 0 and stats.missing_cycles == 0, "not one sample lost"
     assert stats.max_gap == pytest.approx(0.001, abs=1e-9)
     assert reports[0]["subprotocol"] == "foxglove.sdk.v1"
+    assert reports[1]["subprotocol"] == "foxglove.websocket.v1"
     # How much each client got depends on its own speed on this machine; the recording's
     # samples above must not.
     assert counts[0] > 0 and 0 < counts[1] < counts[0], "the slow client lost its own messages"

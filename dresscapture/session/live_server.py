@@ -1,7 +1,10 @@
 """A recording served live to Foxglove: foxglove-sdk's WebSocket server on localhost.
 
-:class:`LiveServer` runs foxglove-sdk's ``WebSocketServer`` (``ws://127.0.0.1:8765`` by default)
-on a ``foxglove.Context`` of its own. While a recording runs, its
+:class:`LiveServer` runs foxglove-sdk's ``WebSocketServer`` on a ``foxglove.Context`` of its own,
+reached at ``ws://127.0.0.1:8765`` by default through
+:class:`~dresscapture.session.live_front.ProtocolFront`, which lets in clients that name the
+protocol ``foxglove.websocket.v1`` as well as those that name it ``foxglove.sdk.v1`` (the SDK
+server alone refuses the first). While a recording runs, its
 :class:`~dresscapture.session.writer.SessionWriter` logs every message a second time on the
 server's channels — the same topics, schemas and bytes as in the file, from the writer thread
 just after the file got them — so Foxglove shows exactly what is recorded: the arms, the
@@ -35,10 +38,14 @@ from typing import Any, Self
 from dresscapture.errors import SessionError
 from dresscapture.session import schemas as sc
 from dresscapture.session.engines import Logger
+from dresscapture.session.live_front import ProtocolFront
 
 _log = logging.getLogger(__name__)
 
 DEFAULT_HOST = "127.0.0.1"
+#: Where foxglove-sdk's server itself listens, on a free port: clients reach it through
+#: :class:`~dresscapture.session.live_front.ProtocolFront` on the public port.
+INTERNAL_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 #: Messages queued per client before its oldest are dropped: 4 s of the control rate.
 DEFAULT_BACKLOG = 4096
@@ -131,18 +138,24 @@ class LiveServer:
         try:
             self._server: Any = foxglove.start_server(
                 name="dresscapture",
-                host=host,
-                port=port,
+                host=INTERNAL_HOST,
+                port=0,
                 context=self.context,
                 message_backlog_size=backlog,
             )
         except RuntimeError as error:
+            raise LiveServerError(f"the live view's server did not start ({error})") from error
+        try:
+            self._front = ProtocolFront(host, port, upstream=(INTERNAL_HOST, self._server.port))
+        except OSError as error:
+            self._server.stop()
             raise LiveServerError(
-                f"the live view cannot listen on {host}:{port} ({error}); is another recording "
-                "or Foxglove bridge using the port? Choose another, e.g. --live 8766"
+                f"the live view cannot listen on {host}:{port} ({error.strerror or error}); is "
+                "another recording or Foxglove bridge using the port? Choose another, e.g. "
+                "--live 8766"
             ) from error
         self.host = host
-        self.port: int = self._server.port
+        self.port: int = self._front.port
         _log.info("live view on %s", self.url)
 
     @property
@@ -170,7 +183,8 @@ class LiveServer:
     def stop(self) -> None:
         """Stop serving (clients are disconnected). Safe to call twice. A recording that is
         being served goes on; its writer closes its live channels when it ends."""
-        self._server.stop()
+        self._server.stop()  # closes every client's connection with a close frame
+        self._front.stop()
 
     def __enter__(self) -> Self:
         return self
