@@ -3,8 +3,9 @@
 foxglove-sdk's server accepts only clients that offer the subprotocol ``foxglove.sdk.v1`` and
 answers any other offer with HTTP 400. That is the protocol of ``foxglove.websocket.v1`` under a
 new name (the messages are the same), and many clients still offer only the old name: older
-Foxglove Studio and Lichtblick releases and the ws-protocol client libraries. :class:`ProtocolFront` listens on the port the operator chose and passes every
-connection through to the SDK server on an internal localhost port:
+Foxglove Studio and Lichtblick releases and the ws-protocol client libraries.
+:class:`ProtocolFront` listens on the port the operator chose and passes every connection
+through to the SDK server on an internal localhost port:
 
 * a client that offers ``foxglove.sdk.v1`` is passed through untouched;
 * a client that offers only ``foxglove.websocket.v1`` has that offer rewritten to
