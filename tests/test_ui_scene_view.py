@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import threading
+import time
 
+import numpy as np
 import pytest
 from PySide6 import QtCore
 
 from tests.ui_support import SmallSceneRenderer
-from ui.render_worker import MAX_RENDER_SIZE, render_size
+from ui.render_worker import MAX_RENDER_SIZE, RenderWorker, render_size
 from ui.scene_view import SceneView
 
 
@@ -88,3 +90,44 @@ def test_render_size_keeps_the_aspect_and_the_limits():
     assert w / h == pytest.approx(4.0, rel=0.01) and w * h <= 640 * 480
     w, h = render_size(20000, 100, budget=10**7)
     assert w <= MAX_RENDER_SIZE[0] and h <= MAX_RENDER_SIZE[1]
+
+
+class _SlowRenderer:
+    """A frame that takes as long as it is told to (a render on a starved machine)."""
+
+    def __init__(self, started: threading.Event, release: threading.Event) -> None:
+        self.started, self.release, self.closed_in = started, release, None
+
+    def render(self, camera):
+        self.started.set()
+        assert self.release.wait(30.0)
+        return np.zeros((16, 16, 3), np.uint8)
+
+    def close(self):
+        self.closed_in = threading.get_ident()
+
+
+def test_stopping_waits_for_the_frame_being_drawn_and_nothing_is_signalled_after(qtbot):
+    started, release = threading.Event(), threading.Event()
+    made = []
+
+    def factory(width, height):
+        made.append(_SlowRenderer(started, release))
+        return made[-1]
+
+    worker = RenderWorker(factory, max_fps=30.0, size=(16, 16))
+    frames = []
+    worker.frame.connect(lambda image, fps: frames.append(fps), QtCore.Qt.DirectConnection)
+    worker.start()
+    assert started.wait(10.0)
+    # The frame outlasts stop()'s first wait: stop() must go on waiting, not return under it.
+    timer = threading.Timer(1.0, release.set)
+    timer.start()
+    begun = time.monotonic()
+    worker.stop(timeout_s=0.2)
+    waited = time.monotonic() - begun
+    timer.join()
+    assert not worker._thread.is_alive(), "stop() returned while the thread still ran"
+    assert waited >= 0.5, f"stop() returned after {waited:.2f} s, before the frame ended"
+    assert made[0].closed_in == worker._thread.ident, "the renderer is closed in its thread"
+    assert frames == [], "the frame finished after stop() was not signalled"

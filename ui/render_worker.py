@@ -70,6 +70,9 @@ class FrameRenderer(Protocol):
 #: Makes a renderer of frames ``(width, height)`` pixels (called in the worker thread).
 RendererFactory = Callable[[int, int], FrameRenderer]
 
+#: Workers whose thread outlived :meth:`RenderWorker.stop`'s wait, kept referenced until it ends.
+_UNFINISHED: set[RenderWorker] = set()
+
 
 class RenderWorker(QtCore.QObject):
     """Renders frames in its own thread until :meth:`stop`.
@@ -125,14 +128,30 @@ class RenderWorker(QtCore.QObject):
         else:
             self._running.set()
 
-    def stop(self, timeout_s: float = 5.0) -> None:
-        """Ask the thread to end and wait for it (the renderer is closed in the thread)."""
+    def stop(self, timeout_s: float = 5.0, *, give_up_s: float = 120.0) -> None:
+        """Ask the thread to end and wait until it has (the renderer is closed in the thread).
+
+        A frame that is being drawn is finished first, which on a starved machine can take
+        longer than ``timeout_s``: the wait then goes on, with a warning, up to ``give_up_s``.
+        Returning earlier would let the worker be released while its thread still draws and
+        signals through it, and the app be torn down under a renderer in use — what crashed
+        the app on closing (a segmentation fault) when a frame took seconds. Should a frame
+        outlast ``give_up_s`` (a hung GL driver), the worker is kept alive until its thread ends
+        and emits nothing more.
+        """
         self._stop.set()
         self._running.set()
+        if not self._thread.is_alive():
+            return
+        self._thread.join(timeout_s)
         if self._thread.is_alive():
-            self._thread.join(timeout_s)
-            if self._thread.is_alive():
-                _log.warning("the render thread did not stop within %.1f s", timeout_s)
+            _log.warning(
+                "the 3-D view is still drawing a frame after %.1f s; waiting for it", timeout_s
+            )
+            self._thread.join(max(0.0, give_up_s - timeout_s))
+        if self._thread.is_alive():
+            _log.error("the 3-D view's render thread has not ended after %.0f s", give_up_s)
+            _UNFINISHED.add(self)  # not released while its thread runs
 
     def _make(self, size: tuple[int, int]) -> FrameRenderer | None:
         try:
@@ -174,6 +193,8 @@ class RenderWorker(QtCore.QObject):
                 dt = now - last
                 last = now
                 fps = 1.0 / dt if fps == 0.0 else 0.9 * fps + 0.1 / max(dt, 1e-6)
+                if self._stop.is_set():  # stop() may have stopped waiting: signal no more
+                    break
                 self.frames += 1
                 self.frame.emit(image, fps)
                 remaining = self._period - (time.perf_counter() - start)
@@ -181,7 +202,9 @@ class RenderWorker(QtCore.QObject):
                     self._stop.wait(remaining)
         except Exception as error:
             _log.exception("the scene renderer failed")
-            self.failed.emit(f"The 3-D view stopped: {error}")
+            if not self._stop.is_set():
+                self.failed.emit(f"The 3-D view stopped: {error}")
         finally:
             if renderer is not None:
                 renderer.close()
+            _UNFINISHED.discard(self)
