@@ -14,8 +14,8 @@ Parts, each printed with a ratio against a reference measured in the same proces
     The record page on the MuJoCo twin: first the live plot alone on its 60 Hz timer, fed by a
     1 kHz thread (the reference), then while the twin records a demonstration (the scripted
     expert's pull, through the app's recording path into a session file) and renders the 3-D
-    view. Prints the redraw rates, their ratio, the scene's frame rate and the longest
-    GUI-thread block during each.
+    view. Prints the redraw rates, their ratio, the scene's frame rate, the longest GUI-thread
+    block during each, and the twin's simulated time per wall time while it rendered.
 ``training``
     The longest GUI-thread block while the training panel retrains on the synthetic
     demonstrations — in the app's training process with its fit workers, started beforehand as
@@ -223,9 +223,11 @@ def bench_recording(app: QtWidgets.QApplication, seconds: float) -> None:
         assert renderer_for(robot) is not None
         _pump(app, 0.5)
         before, frames = page.live.redraws, page.scene.frames_shown
+        sim_before, wall_before = robot.read_state().time, time.perf_counter()
         monitor.start()
         _pump(app, seconds)
         monitor.stop()
+        real_time = (robot.read_state().time - sim_before) / (time.perf_counter() - wall_before)
         recording_fps = (page.live.redraws - before) / seconds
         scene_fps = (page.scene.frames_shown - frames) / seconds
         status = page.link.recorder.status() if page.link.recorder else None
@@ -243,6 +245,7 @@ def bench_recording(app: QtWidgets.QApplication, seconds: float) -> None:
         f"       scene view {scene_fps:.1f} frames/s; recording dropped "
         f"{status.dropped if status else '?'} of {status.samples if status else '?'} samples"
     )
+    print(f"       the twin's physics meanwhile: {real_time:.2f}x real time (paced to 1.00)")
 
 
 def _train_synthetic(held_out: bool, *, progress, cancel):  # type: ignore[no-untyped-def]

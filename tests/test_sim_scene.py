@@ -9,7 +9,7 @@ import pytest
 from dresscapture.geometry import elbow_angle
 from dresscapture.kinematics import ArmKinematics
 from dresscapture.sim.garment import GarmentSpec, circumference, encircles
-from dresscapture.sim.render import OrbitCamera, Renderer, RenderError
+from dresscapture.sim.render import OrbitCamera, Renderer, RenderError, line_poses
 from dresscapture.sim.scene import SceneConfig, build_scene
 from dresscapture.sim.subject import SceneConfigError, SubjectArm
 from dresscapture.sim.twin import Twin
@@ -73,6 +73,49 @@ def test_garment_starts_around_the_wrist(scene):
     assert twin.garment_state().held == (False, False)
     loose = build_scene(SceneConfig(subject=scene.config.subject, garment=GarmentSpec.loose()))
     assert circumference(Twin(loose).armscye()) == pytest.approx(0.55, rel=0.02)
+
+
+def test_spring_lines_are_placed_as_mjv_connector_places_them():
+    rng = np.random.default_rng(1)
+    start, end = rng.normal(size=(300, 3)), rng.normal(size=(300, 3))
+    end[0] = start[0] + [0.0, 0.0, 0.3]  # along +z, along -z, no length
+    end[1] = start[1] - [0.0, 0.0, 0.2]
+    end[2] = start[2]
+    mats, lengths = line_poses(start, end)
+    geom = mujoco.MjvGeom()
+    for k in range(len(start)):
+        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, 2.0, start[k], end[k])
+        np.testing.assert_allclose(mats[k], geom.mat, atol=1e-6)  # float32 in the geom
+        assert lengths[k] == pytest.approx(geom.size[2], abs=1e-6)
+
+
+def test_every_spring_is_drawn_from_its_two_points_whatever_the_scene_holds(scene):
+    twin = Twin(scene)
+    for _ in range(50):
+        twin.step()
+    with Renderer(scene.model, width=64, height=48) as renderer:
+        sites = renderer._spring_sites
+        assert len(sites) > 100
+
+        def lines_after_the_scenes_own_geoms():
+            renderer.render(twin.snapshot())
+            geoms = renderer._renderer._scene.geoms
+            count = renderer._renderer._scene.ngeom
+            springs = [geoms[k] for k in range(count - len(sites), count)]
+            xpos = renderer._data.site_xpos
+            for geom, (a, b) in zip(springs, sites, strict=True):
+                assert geom.type == mujoco.mjtGeom.mjGEOM_LINE
+                far = geom.pos + geom.mat[:, 2] * geom.size[2]
+                np.testing.assert_allclose(geom.pos, xpos[a], atol=1e-6)
+                np.testing.assert_allclose(far, xpos[b], atol=1e-5)
+            return count
+
+        shown = lines_after_the_scenes_own_geoms()
+        for _ in range(20):
+            twin.step()
+        assert lines_after_the_scenes_own_geoms() == shown  # moved, same slots
+        renderer._option.geomgroup[:] = 0  # fewer geoms of the scene's own: the slots move
+        assert lines_after_the_scenes_own_geoms() < shown
 
 
 def test_render_shows_arms_subject_and_garment(scene, tmp_path):
