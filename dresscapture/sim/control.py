@@ -155,3 +155,73 @@ class JointHold:
         tau = self.stiffness * (q_hold - data.qpos[arm.qpos]) - self.damping * data.qvel[arm.dofs]
         tau += data.qfrc_bias[arm.dofs]
         return np.clip(tau, self._limits[:, 0], self._limits[:, 1])
+
+
+class ImpedancePair:
+    """:class:`CartesianImpedance` of several arms in one pass: the same control law and the
+    same floating-point operations per arm (stacked matrix products, solves and element-wise
+    arithmetic give results identical to the per-arm calls, which the tests check), with one
+    numpy call for all arms where the per-arm controllers make one each. The twin uses it
+    whenever every arm is under the impedance."""
+
+    def __init__(self, controllers: list[CartesianImpedance]) -> None:
+        self._controllers = controllers
+        n = len(controllers)
+        gains = [c.gains for c in controllers]
+        self._k = np.array([[g.stiffness] for g in gains])
+        self._d = np.array([[g.damping] for g in gains])
+        self._kr = np.array([[g.rotational_stiffness] for g in gains])
+        self._dr = np.array([[g.rotational_damping] for g in gains])
+        self._kn = np.array([[g.nullspace_stiffness] for g in gains])
+        self._dn = np.array([[g.nullspace_damping] for g in gains])
+        self._force_limits = [g.force_limit for g in gains]
+        self._torque_limits = [g.torque_limit for g in gains]
+        self._sites = np.array([c._site for c in controllers])
+        self._dofs = np.array([np.arange(c._dofs.start, c._dofs.stop) for c in controllers])
+        self._qpos = np.array([np.arange(c._qpos.start, c._qpos.stop) for c in controllers])
+        self._lower = np.array([c._lower for c in controllers])
+        self._upper = np.array([c._upper for c in controllers])
+        self._jac = np.zeros((n, 6, self._dofs.shape[1]))
+        self._eps = controllers[0]._eps
+
+    def torques(
+        self,
+        data: mujoco.MjData,
+        positions: FloatArray,
+        velocities: FloatArray,
+        rotations: FloatArray,
+        q_rests: FloatArray,
+    ) -> FloatArray:
+        """Joint torques (n, 7), N m, of every arm: targets ``positions`` (n, 3) m,
+        ``velocities`` (n, 3) m/s, ``rotations`` (n, 3, 3) and null-space postures ``q_rests``
+        (n, 7) rad, as :meth:`CartesianImpedance.torques` takes them per arm."""
+        jac = self._jac
+        for k, c in enumerate(self._controllers):
+            mujoco.mj_jacSite(c._model, data, c._jacp, c._jacr, c._site)
+            jac[k, :3] = c._jacp[:, c._dofs]
+            jac[k, 3:] = c._jacr[:, c._dofs]
+        jac_t = jac.transpose(0, 2, 1)
+        dq = data.qvel[self._dofs]
+        twist = np.matmul(jac, dq[..., None])[..., 0]
+        force = self._k * (positions - data.site_xpos[self._sites]) + self._d * (
+            velocities - twist[:, :3]
+        )
+        error = np.matmul(
+            rotations, data.site_xmat[self._sites].reshape(-1, 3, 3).transpose(0, 2, 1)
+        )
+        rotation_error = np.empty((len(jac), 3))
+        quat = np.empty(4)
+        for k in range(len(jac)):
+            mujoco.mju_mat2Quat(quat, error[k].ravel())
+            mujoco.mju_quat2Vel(rotation_error[k], quat, 1.0)
+        moment = self._kr * rotation_error - self._dr * twist[:, 3:]
+        wrench = np.empty((len(jac), 6))
+        for k in range(len(jac)):
+            wrench[k, :3] = _clip_norm(force[k], self._force_limits[k])
+            wrench[k, 3:] = _clip_norm(moment[k], self._torque_limits[k])
+        posture = self._kn * (q_rests - data.qpos[self._qpos]) - self._dn * dq
+        gram = np.matmul(jac, jac_t) + self._eps
+        solved = np.linalg.solve(gram, np.matmul(jac, posture[..., None]))
+        projected = posture - np.matmul(jac_t, solved)[..., 0]
+        tau = np.matmul(jac_t, wrench[..., None])[..., 0] + projected + data.qfrc_bias[self._dofs]
+        return np.clip(tau, self._lower, self._upper)

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dresscapture.robots.base import ArmState, GarmentState, Gripper, RobotState, TimedPath
-from dresscapture.sim.control import CartesianImpedance, ImpedanceGains, JointHold
+from dresscapture.sim.control import CartesianImpedance, ImpedanceGains, ImpedancePair, JointHold
 from dresscapture.sim.garment import encircles, strain
 from dresscapture.sim.scene import TIMESTEP, Scene
 from dresscapture.sim.subject import SceneConfigError, SubjectArm
@@ -92,6 +92,13 @@ class Twin:
         mujoco.mj_forward(self.model, self.data)
         gains = gains or ImpedanceGains()
         self._impedance = [CartesianImpedance(self.model, arm, gains) for arm in scene.arms]
+        self._impedance_pair = ImpedancePair(self._impedance)
+        arms = scene.arms
+        self._ee_sites = np.array([arm.ee_site for arm in arms])
+        self._arm_qpos = np.array([arm.qpos for arm in arms])
+        self._arm_dofs = np.array([arm.dofs for arm in arms])
+        self._arm_actuators = np.array([arm.torque_actuators for arm in arms])
+        self._finger_qpos = np.array([arm.finger_qpos for arm in arms])
         self._joint_hold = [JointHold(self.model, arm) for arm in scene.arms]
         self._control = [self._hold_here(k, "joint") for k in range(2)]
         self._grippers = [_GripperState(FINGER_OPEN, False, 0.0) for _ in range(2)]
@@ -125,24 +132,22 @@ class Twin:
         return pose
 
     def robot_state(self) -> RobotState:
-        """Both arms now, as the backend protocol reports them."""
+        """Both arms now, as the backend protocol reports them (each arm's arrays are rows of
+        arrays made for this state: nothing is shared with the simulation or another state)."""
         data = self.data
-        arms = []
-        for handles in self.scene.arms:
-            pose = np.eye(4)
-            pose[:3, :3] = data.site_xmat[handles.ee_site].reshape(3, 3)
-            pose[:3, 3] = data.site_xpos[handles.ee_site]
-            q, dq = handles.qpos, handles.dofs
-            arms.append(
-                ArmState(
-                    q=data.qpos[q[0] : q[-1] + 1].copy(),
-                    dq=data.qvel[dq[0] : dq[-1] + 1].copy(),
-                    tau=data.actuator_force[handles.torque_actuators],
-                    ee_pose=pose,
-                    gripper_width=float(data.qpos[handles.finger_qpos].sum()),
-                )
-            )
-        return RobotState(seq=self.seq, time=float(data.time), arms=tuple(arms))
+        sites = self._ee_sites
+        poses = np.zeros((len(sites), 4, 4))
+        poses[:, :3, :3] = data.site_xmat[sites].reshape(-1, 3, 3)
+        poses[:, :3, 3] = data.site_xpos[sites]
+        poses[:, 3, 3] = 1.0
+        q, dq = data.qpos[self._arm_qpos], data.qvel[self._arm_dofs]
+        tau = data.actuator_force[self._arm_actuators]
+        grippers = data.qpos[self._finger_qpos].sum(axis=1).tolist()
+        arms = tuple(
+            ArmState(q=q[k], dq=dq[k], tau=tau[k], ee_pose=poses[k], gripper_width=grippers[k])
+            for k in range(len(sites))
+        )
+        return RobotState(seq=self.seq, time=float(data.time), arms=arms)
 
     def cloth_points(self) -> FloatArray:
         """Every cloth point in world, shape (N, 3), m."""
@@ -325,10 +330,22 @@ class Twin:
                 self._fell_off = not encircles(self.armscye(), self._centreline)
             self._check_handover()
         self._update_path()
+        controls = self._control
+        torques = None
+        if all(control.kind == "cartesian" for control in controls):  # one pass for all arms
+            torques = self._impedance_pair.torques(
+                data,
+                np.array([control.position for control in controls]),
+                np.array([control.velocity for control in controls]),
+                np.array([control.rotation for control in controls]),
+                np.array([control.q_hold for control in controls]),
+            )
         for k, handles in enumerate(self.scene.arms):
-            control = self._control[k]
+            control = controls[k]
             if control.kind == "joint":
                 tau = self._joint_hold[k].torques(data, control.q_hold)
+            elif torques is not None:
+                tau = torques[k]
             else:
                 tau = self._impedance[k].torques(
                     data, control.position, control.velocity, control.rotation, control.q_hold
