@@ -31,8 +31,9 @@ CLIENT = Path(__file__).parent / "live_client.py"
 SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
 
 
-def _until(ws, predicate, timeout=10.0):
-    """The first frame for which ``predicate(frame)`` is true (JSON frames decoded)."""
+def _until(ws, predicate, timeout=60.0):
+    """The first frame for which ``predicate(frame)`` is true (JSON frames decoded). The
+    timeout only guards against a hang: a client on a busy machine reads the stream slowly."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         frame = ws.recv(timeout=deadline - time.monotonic())
@@ -107,6 +108,8 @@ def test_a_client_subscribes_to_robot_state_and_decodes_it_with_the_advertised_s
                 ]
                 ws.send(json.dumps({"op": "subscribe", "subscriptions": subscribe}))
                 log_time, payload = _first_message(ws, 7)
+                # The rest of the state stream is not needed: the person's arm comes next.
+                ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [7]}))
                 _, scene = _first_message(ws, 8)
         finally:
             result = recorder.stop()
