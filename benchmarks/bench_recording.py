@@ -12,7 +12,9 @@ The reference, measured in this process: the ``/robot/state`` messages the recor
 already serialised, written again by a bare hot loop of the ``mcap`` package's writer (zstd,
 1 MiB chunks, every index — its defaults) into memory. The ratio is the recorder's writer
 thread CPU per control cycle over that loop's CPU per message (target ≤ 1.0); the reference is
-timed before and after each recording, and the better of the two is used.
+timed before and after each recording, and the better of the two is used. For the Rust writer
+it also prints the same bare loop run in bursts as the writer thread runs (the control cycles
+of one chunk interval, then a sleep of that interval), and the writer's cost over that.
 
     $ .venv/bin/python benchmarks/bench_recording.py --seconds 60 --live
 """
@@ -44,22 +46,45 @@ from dresscapture.session.store import SessionStore
 
 WRITER_BUDGET = 0.05  # of one core
 TARGET_RATIO = 1.0
+#: Messages of the paced reference (its sleeps take a second per thousand).
+PACED_MESSAGES = 3000
+
+
+def config_interval() -> float:
+    """Seconds between the recorder's writer wake-ups (its chunk interval)."""
+    return CaptureConfig().writer.chunk_interval
+
+
 CLIENT = Path(__file__).resolve().parents[1] / "tests" / "live_client.py"
 
 
-def reference_cost_per_message(messages: list[tuple[int, bytes]]) -> float:
-    """CPU seconds per message of a bare ``mcap`` writer loop over serialised messages."""
+def reference_cost_per_message(
+    messages: list[tuple[int, bytes]], *, batch: int = 0, interval: float = 0.0
+) -> float:
+    """CPU seconds per message of a bare ``mcap`` writer loop over serialised messages.
+
+    With ``batch``, the loop writes that many messages, sleeps ``interval`` and goes on, as the
+    recorder's writer thread is woken (only the writing is timed): what the same loop costs
+    when it runs in short bursts instead of one tight run.
+    """
     writer = Writer(io.BytesIO(), compression=CompressionType.ZSTD)
     writer.start()
     name = sc.RobotStateMsg.DESCRIPTOR.full_name
     schema = writer.register_schema(name, SchemaEncoding.Protobuf, sc.schema_data(name))
     channel = writer.register_channel(sc.ROBOT_STATE, MessageEncoding.Protobuf, schema)
     add = writer.add_message
+    step = batch or len(messages)
+    cpu = 0.0
+    for first in range(0, len(messages), step):
+        start = time.thread_time()
+        for log_time, data in messages[first : first + step]:
+            add(channel, log_time, data, log_time)
+        cpu += time.thread_time() - start
+        if batch:
+            time.sleep(interval)
     start = time.thread_time()
-    for log_time, data in messages:
-        add(channel, log_time, data, log_time)
     writer.finish()
-    return (time.thread_time() - start) / len(messages)
+    return (cpu + time.thread_time() - start) / len(messages)
 
 
 def _recorded_states(path: Path) -> list[tuple[int, bytes]]:
@@ -133,6 +158,17 @@ def main() -> int:
             f"per message; ratio {per_cycle / reference:.2f}"
         )
         print(f"  file             {size / 1e6 / stats.duration * 60:.1f} MB/min")
+        if engine is Engine.FOXGLOVE and not live:
+            interval = config_interval()
+            batch = round(interval * 1000)  # the 1 kHz cycles of one writer wake-up
+            paced = reference_cost_per_message(
+                reference_messages[:PACED_MESSAGES], batch=batch, interval=interval
+            )
+            print(
+                f"  the same bare loop woken like the writer ({batch} messages every "
+                f"{interval * 1e3:.0f} ms): {paced * 1e6:.1f} us per message; the writer / it "
+                f"{per_cycle / paced:.2f}"
+            )
         for line in received:
             print(f"  live client      {line}")
         rows.append((label, per_cycle / reference, stats.dropped))
