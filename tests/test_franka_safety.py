@@ -964,8 +964,10 @@ def test_a_replay_whose_watch_stops_judging_is_halted_by_the_state_readers(recor
     assert result.reason is EndReason.ERROR
     assert result.message.startswith("nothing in this program judged the running replay's")
     assert "both arms were stopped" in result.message
+    # The readers fault once more than the limit went unjudged; the message gives whole
+    # milliseconds, so a fault just past the limit reads as the limit itself.
     unjudged = float(result.message.split("states for ")[1].split(" ms")[0]) / 1000.0
-    assert limit < unjudged < hang
+    assert limit <= unjudged < hang
     assert "halted" in seen and limit <= seen["halted"] < hang, seen
     assert fired == 0
     assert stops == ["JointStopMotion", "CartesianStopMotion"]
