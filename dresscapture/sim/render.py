@@ -116,7 +116,7 @@ class Renderer:
     camera: OrbitCamera = field(default_factory=OrbitCamera)
     multisamples: int = 0
     """Samples per pixel of the offscreen buffer's anti-aliasing (the model's
-    ``vis.quality.offsamples`` for this renderer only). None by default: under OSMesa, 4 samples
+    ``vis.quality.offsamples`` for this renderer only). Off (0) by default: under OSMesa, 4 samples
     halve the frame rate for edges that look alike at this size (``benchmarks/bench_sim.py``)."""
 
     def __post_init__(self) -> None:
