@@ -16,6 +16,7 @@ from threadpoolctl import threadpool_limits
 from dresscapture.errors import LearningError, ModelFileError
 from dresscapture.learning.alternatives import POLICY_NAMES, load_policy, train_policy
 from dresscapture.learning.alternatives.holdout import rms, squared_path_errors
+from dresscapture.learning.evaluation import interior_folds
 from dresscapture.synthetic import synthetic_demonstrations
 
 ANGLES = (121.0, 128.0, 134.0, 140.0, 147.0)
@@ -96,3 +97,22 @@ def test_too_few_demonstrations_or_an_unknown_policy_is_an_error(demos):
         train_policy("lstm", demos)
     with pytest.raises(LearningError, match="one elbow angle"):
         train_policy("gp", [demos[0], demos[0]])
+
+
+def test_the_gp_generalises_between_demonstrations_better_than_replaying_the_nearest():
+    """Each synthetic demonstration varies on its own (as the expert's do from one recording to
+    the next). The GP must learn the mapping they share, not explain one demonstration's
+    deviation with a short length scale over ψ and predict the mean between them: a kernel
+    without a term for each demonstration's own deviation does that (13.9 mm here, the nearest
+    demonstration 11.5 mm; 63 mm against 13 mm on the twin's eight)."""
+    demos = synthetic_demonstrations(tuple(np.linspace(121.0, 148.0, 6)), seed=4)
+    sweep = (np.pi / 2, -np.pi / 2)
+    errors: dict[str, list[np.ndarray]] = {"gp": [], "nearest": []}
+    with threadpool_limits(limits=1):
+        for fold in interior_folds([d.psi for d in demos]):
+            others = [d for i, d in enumerate(demos) if i != fold]
+            for name, squared in errors.items():
+                policy = train_policy(name, others, seed=0)
+                squared.append(squared_path_errors(policy, demos[fold], sweep))
+    gp, nearest = 1e3 * rms(errors["gp"]), 1e3 * rms(errors["nearest"])
+    assert gp < nearest, (gp, nearest)

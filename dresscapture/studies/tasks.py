@@ -23,7 +23,7 @@ from typing import Any
 from dresscapture import __version__
 
 #: Bumped when a change to the study code changes what a cached result means.
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: the GP policy's kernel with each demonstration's own term
 
 
 def canonical_json(value: Any) -> str:

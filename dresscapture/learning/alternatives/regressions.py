@@ -3,11 +3,14 @@
 Both learn the same inputs and outputs as the GMMs (:data:`~.base.CHAIN`), on standardised
 columns:
 
-* :class:`GPPolicy`: ``GaussianProcessRegressor`` with a constant × anisotropic RBF kernel plus
-  white noise, hyper-parameters by maximum likelihood (``random_state`` seeded). The predictive
-  standard deviation of each output is the path's uncertainty (diagonal covariance). A saved
-  policy keeps the training samples and the fitted kernel's hyper-parameters; loading refits
-  the GP with the optimiser off, which rebuilds exactly the same predictor.
+* :class:`GPPolicy`: ``GaussianProcessRegressor``, hyper-parameters by maximum likelihood
+  (``random_state`` seeded), with a kernel of three terms (:func:`_kernel`): the mapping all
+  demonstrations share (constant × anisotropic RBF over ψ and the azimuth), each
+  demonstration's own smooth deviation from it (constant × RBF over the azimuth, between
+  samples of the same demonstration only), and white noise. The predictive standard deviation
+  of each output is the path's uncertainty (diagonal covariance). A saved policy keeps the
+  training samples and the fitted kernel's hyper-parameters; loading refits the GP with the
+  optimiser off, which rebuilds exactly the same predictor.
 * :class:`MLPPolicy`: ``MLPRegressor`` (two tanh layers, L-BFGS, seeded). It has no predictive
   uncertainty; the covariance it reports is the training residuals' (the same at every input).
   A saved policy keeps the weights and biases; prediction is the network's forward pass.
@@ -33,6 +36,12 @@ GP_STRIDE = 2
 #: likelihood has a degenerate optimum on few elbow angles: a kernel that only interpolates the
 #: training samples and predicts the mean elsewhere (found on three demonstrations).
 LENGTH_SCALE_BOUNDS = (0.1, 100.0)
+#: Length scale over ψ (first input) of the per-demonstration term, in standard deviations,
+#: fixed: it correlates the samples of one demonstration (one elbow angle) and nothing else.
+#: Elbow angles a tenth of a degree apart (ψ's spread is about 9 degrees) lie ten of these
+#: scales apart, where the term is below 1e-21. Two demonstrations at exactly the same angle
+#: would share one deviation.
+SAME_DEMONSTRATION_SCALE = 1e-3
 #: Hidden layers of the network.
 MLP_LAYERS = (32, 32)
 
@@ -79,17 +88,34 @@ class GaussianProcessRegression:
 
 
 def _kernel(dims: int) -> Any:
+    """The shared mapping, each demonstration's own deviation, white noise (inputs: ψ first).
+
+    Without the middle term, the fifty samples of each demonstration count as fifty independent
+    observations of the shared mapping, and the likelihood explains one demonstration's
+    deviation from its neighbours (the expert varies from one recording to the next) with a ψ
+    length scale at the lower bound: between the elbow angles it was trained on the GP then
+    predicts the mean (on eight demonstrations, a 63 mm leave-one-out error where four gave
+    12 mm). With it, that deviation is the demonstration's own and the shared mapping stays
+    smooth in ψ; a new posture's prediction comes from the shared term alone.
+    """
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
-    return ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(dims), LENGTH_SCALE_BOUNDS) + WhiteKernel(
-        1e-3, (1e-8, 1.0)
-    )
+    same = SAME_DEMONSTRATION_SCALE
+    own_scales = np.r_[same, np.ones(dims - 1)]
+    own_bounds = np.array([(same, same * (1 + 1e-9))] + [LENGTH_SCALE_BOUNDS] * (dims - 1))
+    shared = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(dims), LENGTH_SCALE_BOUNDS)
+    # The outputs are normalised (variance 1): a demonstration's own deviation is at most that.
+    # Unbounded, the likelihood has the opposite degenerate optimum, on one of six folds: no
+    # shared mapping at all, every demonstration its own, and the mean predicted everywhere.
+    own = ConstantKernel(0.1, (1e-5, 1.0)) * RBF(own_scales, own_bounds)
+    return shared + own + WhiteKernel(1e-3, (1e-8, 1.0))
 
 
 class GPPolicy(ChainPolicy):
     """The chain over three Gaussian-process regressions."""
 
     NAME = "gp"
+    FORMAT_VERSION = 2  # 2: the kernel with each demonstration's own term (1: without it)
 
     @classmethod
     def fit_regression(
