@@ -14,7 +14,11 @@ already serialised, written again by a bare hot loop of the ``mcap`` package's w
 thread CPU per control cycle over that loop's CPU per message (target ≤ 1.0); the reference is
 timed before and after each recording, and the better of the two is used. For the Rust writer
 it also prints the same bare loop run in bursts as the writer thread runs (the control cycles
-of one chunk interval, then a sleep of that interval), and the writer's cost over that.
+of one chunk interval, then a sleep of that interval), and the writer's cost over that; and the
+floor under any writer woken that way: the Rust engine alone (the recorder's, into a file,
+closing a chunk per burst), logging the same serialised messages with nothing else to do. A
+floor above the tight loop means the ratio's target is out of reach with chunks closed every
+interval, whatever the writer thread does besides.
 
     $ .venv/bin/python benchmarks/bench_recording.py --seconds 60 --live
 """
@@ -23,10 +27,12 @@ from __future__ import annotations
 
 import argparse
 import io
+import os
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -39,9 +45,10 @@ from dresscapture.robots.base import Gripper, Mode
 from dresscapture.robots.synthetic import SyntheticBackend
 from dresscapture.robots.synthetic_driver import SyntheticDresser
 from dresscapture.session import schemas as sc
-from dresscapture.session.engines import Engine
+from dresscapture.session.engines import Engine, FoxgloveEngine
 from dresscapture.session.live_server import LiveServer
 from dresscapture.session.records import Garment, TrialInfo
+from dresscapture.session.sink import FileSink
 from dresscapture.session.store import SessionStore
 
 WRITER_BUDGET = 0.05  # of one core
@@ -73,18 +80,62 @@ def reference_cost_per_message(
     schema = writer.register_schema(name, SchemaEncoding.Protobuf, sc.schema_data(name))
     channel = writer.register_channel(sc.ROBOT_STATE, MessageEncoding.Protobuf, schema)
     add = writer.add_message
+    cpu = _bursts(
+        messages, lambda log_time, data: add(channel, log_time, data, log_time),
+        batch=batch, interval=interval,
+    )  # fmt: skip
+    start = time.thread_time()
+    writer.finish()
+    return (cpu + time.thread_time() - start) / len(messages)
+
+
+def _bursts(
+    messages: list[tuple[int, bytes]],
+    write: Callable[[int, bytes], object],
+    *,
+    batch: int,
+    interval: float,
+    end_burst: Callable[[], object] | None = None,
+) -> float:
+    """Thread CPU seconds of ``write`` over the messages, ``batch`` at a time (all at once when
+    0) with ``end_burst`` after each burst and ``interval`` asleep between them (not timed)."""
     step = batch or len(messages)
     cpu = 0.0
     for first in range(0, len(messages), step):
         start = time.thread_time()
         for log_time, data in messages[first : first + step]:
-            add(channel, log_time, data, log_time)
+            write(log_time, data)
+        if end_burst is not None:
+            end_burst()
         cpu += time.thread_time() - start
         if batch:
             time.sleep(interval)
-    start = time.thread_time()
-    writer.finish()
-    return (cpu + time.thread_time() - start) / len(messages)
+    return cpu
+
+
+def engine_floor_per_message(
+    messages: list[tuple[int, bytes]], store: Path, *, batch: int, interval: float
+) -> float:
+    """CPU seconds per message of the recorder's Rust engine alone, woken as the writer is.
+
+    ``batch`` messages logged, the chunk closed and written to a file, ``interval`` asleep, and
+    on: the engine's cost and the bursts' without any of the writer's own work (serialising,
+    the Foxglove view, the queue). Only the logging and the chunk closes are timed.
+    """
+    path = store / "engine-floor.mcap"
+    sink = FileSink(path)
+    try:
+        engine = FoxgloveEngine(sink, sc.TOPICS.values())
+        log = engine.loggers[sc.ROBOT_STATE]
+        cpu = _bursts(
+            messages, lambda log_time, data: log(data, log_time, None),
+            batch=batch, interval=interval, end_burst=engine.flush,
+        )  # fmt: skip
+        engine.finish()
+    finally:
+        os.close(sink.fd)
+        path.unlink()
+    return cpu / len(messages)
 
 
 def _recorded_states(path: Path) -> list[tuple[int, bytes]]:
@@ -168,6 +219,14 @@ def main() -> int:
                 f"  the same bare loop woken like the writer ({batch} messages every "
                 f"{interval * 1e3:.0f} ms): {paced * 1e6:.1f} us per message; the writer / it "
                 f"{per_cycle / paced:.2f}"
+            )
+            floor = engine_floor_per_message(
+                reference_messages[:PACED_MESSAGES], store, batch=batch, interval=interval
+            )
+            print(
+                f"  floor: the Rust engine alone, woken like the writer: {floor * 1e6:.1f} us "
+                f"per message = {floor / reference:.2f} x the bare loop (a writer that did "
+                "nothing else would reach this ratio)"
             )
         for line in received:
             print(f"  live client      {line}")
