@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import Any
 
 import mujoco
 
@@ -42,44 +43,65 @@ def _grasped_twin(config: SimConfig) -> Twin:
 
 
 class _Timed:
-    """Wraps a MuJoCo function and adds up the wall time spent in it."""
+    """Wraps a function and adds up the wall time spent in it."""
 
-    def __init__(self, fn: Callable[..., None]) -> None:
+    def __init__(self, fn: Callable[..., Any]) -> None:
         self.fn, self.total = fn, 0.0
 
-    def __call__(self, *args: object) -> None:
+    def __call__(self, *args: object) -> Any:
         t0 = time.perf_counter()
-        self.fn(*args)
+        result = self.fn(*args)
         self.total += time.perf_counter() - t0
+        return result
 
 
-def twin_core_rtf(config: SimConfig, *, contacts: bool = True) -> tuple[float, float]:
+#: Wall-time shares of the twin core's loop, filled by :func:`twin_core_rtf`.
+LoopShares = dict[str, float]
+
+
+def twin_core_rtf(
+    config: SimConfig, *, contacts: bool = True, shares: LoopShares | None = None
+) -> tuple[float, float]:
     """(RTF of the twin core over the expert's pull, RTF of its MuJoCo calls alone).
 
     The second number times ``mj_step1``/``mj_step2`` inside the same closed loop: the physics
     without the Python controllers. ``contacts=False`` disables every contact (the cloth then
-    passes through the arm): what the garment's contacts cost.
+    passes through the arm): what the garment's contacts cost. ``shares``, when given, receives
+    each part's share of the loop's wall time: MuJoCo's step functions, the arms' impedance
+    controllers, the rest of the twin's step (the measured state, the fall-off check, the grasp
+    hand-over) and the expert.
     """
     twin = _grasped_twin(config)
     if not contacts:
         twin.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     expert = DressingExpert(config.subject.keypoints(), ExpertStyle())
     step1, step2 = _Timed(mujoco.mj_step1), _Timed(mujoco.mj_step2)
+    controllers = _Timed(twin._impedance_pair.torques)
+    twin._impedance_pair.torques = controllers  # type: ignore[method-assign]
+    steps_timed, expert_timed = _Timed(twin.step), _Timed(expert.step)
     mujoco.mj_step1, mujoco.mj_step2 = step1, step2  # type: ignore[assignment]
     try:
         steps = 0
         wall = time.perf_counter()
-        state = twin.step()
-        while (targets := expert.step(state)) is not None:
+        state = steps_timed()
+        while (targets := expert_timed(state)) is not None:
             for arm, target in targets.items():
                 twin.set_target(arm, target)
-            state = twin.step()
+            state = steps_timed()
             steps += 1
         elapsed = time.perf_counter() - wall
     finally:
         mujoco.mj_step1, mujoco.mj_step2 = step1.fn, step2.fn  # type: ignore[assignment]
+    physics = step1.total + step2.total
+    if shares is not None:
+        shares["MuJoCo"] = physics / elapsed
+        shares["controllers"] = controllers.total / elapsed
+        shares["rest of the twin step"] = (
+            steps_timed.total - physics - controllers.total
+        ) / elapsed
+        shares["expert"] = expert_timed.total / elapsed
     simulated = steps * TIMESTEP
-    return simulated / elapsed, simulated / (step1.total + step2.total)
+    return simulated / elapsed, simulated / physics
 
 
 def backend_rtf(config: SimConfig) -> float:
@@ -114,7 +136,8 @@ def render_rates(config: SimConfig, frames: int = 30) -> tuple[float, float]:
 def main() -> None:
     for garment in ("tight", "loose"):
         config = SimConfig.posture(131.87, garment, realtime=False)
-        core, physics = twin_core_rtf(config)
+        shares: LoopShares = {}
+        core, physics = twin_core_rtf(config, shares=shares)
         backend = backend_rtf(config)
         no_contacts, _ = twin_core_rtf(config, contacts=False)
         print(f"{garment} garment, bimanual pull at psi 131.87 deg (real-time factors):")
@@ -125,6 +148,13 @@ def main() -> None:
         print(
             f"  ratios: core / MuJoCo alone {core / physics:4.2f}, backend / core "
             f"{backend / core:4.2f}, with / without contacts {core / no_contacts:4.2f}"
+        )
+        step = shares["MuJoCo"] + shares["controllers"] + shares["rest of the twin step"]
+        print(
+            "  shares of the core's wall time: "
+            + ", ".join(f"{part} {100 * share:4.1f} %" for part, share in shares.items())
+            + f"; the controllers take {100 * shares['controllers'] / step:4.1f} % of the twin's "
+            "step"
         )
     render_only, with_steps = render_rates(SimConfig.posture(131.87, "tight", realtime=False))
     print("offscreen rendering 640x480:")
