@@ -14,7 +14,9 @@ or no motion. Three strategies follow the paper's GMR policy
 
 Keypoints are tracked by :class:`dresscapture.replanning.TruePoseSource`: the subject's true
 pose, with a latency and noise (none by default). Where re-planning breaks down: the same
-±10 deg drift tracked with 0.1, 0.25, 0.5 and 1 s of latency. Effectiveness is measured
+±10 deg drift tracked with 0.1, 0.25, 0.5 and 1 s of latency; then, past those ranges, shifts
+of 8 and 12 cm, a 10 mm tremor, the 5 mm tremor tracked 0.1 s late and the drift tracked 2 and
+4 s late. Effectiveness is measured
 against the subject's true pose at the end; ``max_tracking_error_mm`` is the largest distance of
 either gripper from where the policy would put it in the subject's true frame at that instant.
 
@@ -56,6 +58,14 @@ CELLS: tuple[tuple[str, float, float, float], ...] = (
     ("drift", 10.0, 0.0, 0.25),
     ("drift", 10.0, 0.0, 0.5),
     ("drift", 10.0, 0.0, 1.0),
+    # Beyond the ranges above, to find where re-planning breaks down: larger shifts and
+    # tremor, tremor tracked late (0.1 s is 0.6 of a 6 Hz period), longer latencies.
+    ("shift", 0.08, 0.0, 0.0),
+    ("shift", 0.12, 0.0, 0.0),
+    ("tremor", 0.01, 6.0, 0.0),
+    ("tremor", 0.005, 6.0, 0.1),
+    ("drift", 10.0, 0.0, 2.0),
+    ("drift", 10.0, 0.0, 4.0),
 )
 #: Postures per cell (the same for every strategy of the cell: the comparison is paired).
 POSTURES_PER_CELL = 1
