@@ -80,7 +80,9 @@ def _rotation_error(target: FloatArray, current: FloatArray) -> FloatArray:
 
 
 def _clip_norm(vector: FloatArray, limit: float) -> FloatArray:
-    norm = math.sqrt(float(vector @ vector))
+    # The squares summed by numpy's reduction, as ImpedancePair sums each arm's in one call
+    # (``vector @ vector``, BLAS's dot, may round differently on other processors).
+    norm = math.sqrt(float((vector * vector).sum()))
     return vector * (limit / norm) if norm > limit else vector
 
 
@@ -174,8 +176,7 @@ class ImpedancePair:
         self._dr = np.array([[g.rotational_damping] for g in gains])
         self._kn = np.array([[g.nullspace_stiffness] for g in gains])
         self._dn = np.array([[g.nullspace_damping] for g in gains])
-        self._force_limits = [g.force_limit for g in gains]
-        self._torque_limits = [g.torque_limit for g in gains]
+        self._limits = np.array([[g.force_limit, g.torque_limit] for g in gains])
         self._sites = np.array([c._site for c in controllers])
         self._dofs = np.array([np.arange(c._dofs.start, c._dofs.stop) for c in controllers])
         self._qpos = np.array([np.arange(c._qpos.start, c._qpos.stop) for c in controllers])
@@ -183,6 +184,14 @@ class ImpedancePair:
         self._upper = np.array([c._upper for c in controllers])
         self._jac = np.zeros((n, 6, self._dofs.shape[1]))
         self._eps = controllers[0]._eps
+        # The translational and rotational terms as one (n, 6) wrench, K (error) + D (target
+        # velocity - twist): the target's angular velocity is zero, and K_r e_r + D_r (0 - w)
+        # rounds exactly as K_r e_r - D_r w does.
+        self._k6 = np.hstack([np.repeat(self._k, 3, axis=1), np.repeat(self._kr, 3, axis=1)])
+        self._d6 = np.hstack([np.repeat(self._d, 3, axis=1), np.repeat(self._dr, 3, axis=1)])
+        self._error = np.zeros((n, 6))
+        self._target_velocity = np.zeros((n, 6))
+        self._quat = np.empty(4)
 
     def torques(
         self,
@@ -203,22 +212,24 @@ class ImpedancePair:
         jac_t = jac.transpose(0, 2, 1)
         dq = data.qvel[self._dofs]
         twist = np.matmul(jac, dq[..., None])[..., 0]
-        force = self._k * (positions - data.site_xpos[self._sites]) + self._d * (
-            velocities - twist[:, :3]
-        )
-        error = np.matmul(
+        error, quat = self._error, self._quat
+        np.subtract(positions, data.site_xpos[self._sites], out=error[:, :3])
+        rotation = np.matmul(
             rotations, data.site_xmat[self._sites].reshape(-1, 3, 3).transpose(0, 2, 1)
         )
-        rotation_error = np.empty((len(jac), 3))
-        quat = np.empty(4)
         for k in range(len(jac)):
-            mujoco.mju_mat2Quat(quat, error[k].ravel())
-            mujoco.mju_quat2Vel(rotation_error[k], quat, 1.0)
-        moment = self._kr * rotation_error - self._dr * twist[:, 3:]
-        wrench = np.empty((len(jac), 6))
-        for k in range(len(jac)):
-            wrench[k, :3] = _clip_norm(force[k], self._force_limits[k])
-            wrench[k, 3:] = _clip_norm(moment[k], self._torque_limits[k])
+            mujoco.mju_mat2Quat(quat, rotation[k].ravel())
+            mujoco.mju_quat2Vel(error[k, 3:], quat, 1.0)
+        self._target_velocity[:, :3] = velocities
+        wrench = self._k6 * error + self._d6 * (self._target_velocity - twist)
+        # Each arm's force and moment bounded on its own norm, as _clip_norm does.
+        parts = wrench.reshape(-1, 2, 3)
+        norms = np.sqrt((parts * parts).sum(axis=2))
+        over = norms > self._limits
+        if over.any():
+            scale = np.ones_like(norms)
+            scale[over] = self._limits[over] / norms[over]
+            parts *= scale[..., None]
         posture = self._kn * (q_rests - data.qpos[self._qpos]) - self._dn * dq
         gram = np.matmul(jac, jac_t) + self._eps
         solved = np.linalg.solve(gram, np.matmul(jac, posture[..., None]))
