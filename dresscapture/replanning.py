@@ -148,6 +148,18 @@ class PlanFollower:
         """Where each arm starts, in the frame of ``keypoints``."""
         return self._targets(DressingFrame.from_keypoints(*keypoints), self.sweep[0])
 
+    def planned_path(self, keypoints: Keypoints3, n: int = 200) -> tuple[FloatArray, FloatArray]:
+        """The sweep as it runs in the frame of ``keypoints`` if nothing moves: ``n`` times
+        (s from the sweep's start) and each following arm's targets at them, (A, n, 3) world."""
+        if n < 2:
+            raise ValueError("a planned path needs at least 2 samples")
+        frame = DressingFrame.from_keypoints(*keypoints)
+        times = np.linspace(0.0, self.duration, n)
+        start, end = self.sweep
+        points = [self._targets(frame, start + (end - start) * _smoothstep(t / self.duration))
+                  for t in times]  # fmt: skip
+        return times, np.array([[p[arm] for p in points] for arm in self.arms])
+
     def step(self, state: RobotState) -> Mapping[int, FloatArray] | None:
         now = state.time
         if self._start is None:

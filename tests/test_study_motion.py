@@ -7,12 +7,16 @@ import numpy as np
 import pytest
 
 from dresscapture.cli import main
+from dresscapture.policy import BimanualPolicy
 from dresscapture.replanning import TruePoseSource
+from dresscapture.session.reader import read_session
+from dresscapture.session.store import SessionStore
 from dresscapture.sim.scene import SceneConfig, build_scene
 from dresscapture.sim.subject import SubjectArm
 from dresscapture.sim.twin import Twin
 from dresscapture.studies.motion import STRATEGIES
 from dresscapture.studies.movement import ArmMotion
+from dresscapture.synthetic import synthetic_demonstrations
 from tests.study_support import N_DEMOS, cache_with_gmr, read_study
 
 KEYS = {"motion", "amplitude", "strategy", "effectiveness", "fell_off", "max_tracking_error_mm"}
@@ -98,8 +102,32 @@ def test_replanning_follows_a_drifting_elbow_at_least_as_well_as_the_static_plan
     assert "at or above 90 %" in report  # the claim's verdict, whichever way it goes
 
 
-def test_replay_replan_is_refused_where_it_cannot_run(capsys, tmp_path):
+def test_replay_replan_is_refused_where_it_cannot_run(capsys):
     assert main(["replay", "--backend", "real", "--replan"]) == 2
     assert "--replan needs tracked keypoints" in capsys.readouterr().err
-    assert main(["replay", "--backend", "sim", "--replan", "--store", str(tmp_path)]) == 2
-    assert "does not record a session yet" in capsys.readouterr().err
+
+
+@pytest.mark.timeout(600)
+def test_replay_replan_on_the_twin_is_recorded_as_a_replay_session(capsys, tmp_path):
+    policy = BimanualPolicy.train(synthetic_demonstrations((125.0, 135.0, 145.0), seed=2), seed=0)
+    policy_file = policy.save(tmp_path / "synthetic.policy")
+    store = tmp_path / "store"
+    args = ["replay", "--backend", "sim", "--replan", "--run", "--psi", "135"]
+    assert main([*args, "--policy", str(policy_file), "--store", str(store)]) == 0
+    out = capsys.readouterr().out
+    session_id = out.split("recorded session ")[1].split()[0]
+    printed = float(out.split("dressing effectiveness ")[1].split(" %")[0])
+    updates = int(out.split("re-planned ")[1].split(" times")[0])
+    duration = float(out.split(" times over ")[1].split(" s")[0])
+    assert updates > 100  # re-planned while it dressed (once per control cycle here)
+    entry = SessionStore(store).entry(session_id)
+    assert entry.trial_kind == "replay" and entry.ended == "completed"
+    assert entry.effectiveness == pytest.approx(printed / 100, abs=5e-4)  # measured, written
+    assert "re-planned on the twin, both arms" in entry.notes
+    session = read_session(SessionStore(store).path_of(session_id))
+    # Every control cycle of the sweep, in order, for both arms.
+    times = session.arms[0].time
+    assert np.all(np.diff(session.arms[0].seq) == 1) and len(session.arms) == 2
+    assert times[-1] - times[0] == pytest.approx(duration, abs=0.05)
+    kinds = [e.kind for e in session.events]
+    assert "keypoints_set" in kinds and "path_started" in kinds and kinds[-1] == "stop"

@@ -119,8 +119,6 @@ def _check_arguments(args: argparse.Namespace) -> None:
             "--replan needs tracked keypoints while the arms move; the twin provides them "
             "(--backend sim), the real arms have no tracker yet"
         )
-    if args.replan and args.store is not None:
-        raise DresscaptureError("--replan does not record a session yet; drop --store")
     if args.backend == "sim":
         if args.psi is not None:
             from dresscapture.robots.sim import SimConfig
@@ -220,7 +218,7 @@ def _replay_twin(
     config = SimConfig.posture(psi_deg, args.garment, realtime=args.realtime, seed=args.seed)
     arms = (0,) if args.single_arm else (0, 1)
     if args.replan:
-        return _replan_twin(args, policy, psi_deg, arms)
+        return _replan_twin(args, policy, psi_deg, arms, store)
 
     def confirm(plan: ReplayPlan) -> bool:
         for line in plan.preview.lines():
@@ -255,15 +253,21 @@ def _replay_twin(
 
 
 def _replan_twin(
-    args: argparse.Namespace, policy: BimanualPolicy, psi_deg: float, arms: tuple[int, ...]
+    args: argparse.Namespace,
+    policy: BimanualPolicy,
+    psi_deg: float,
+    arms: tuple[int, ...],
+    store: SessionStore | None,
 ) -> int:
     """On a fresh twin: touch the keypoints, grasp, then follow the policy re-planned at the
-    control rate from the subject's tracked pose (dresscapture.sim.replanning)."""
+    control rate from the subject's tracked pose (dresscapture.sim.replanning), recorded into
+    ``store`` as a replay session when given."""
     import dataclasses
 
     from dresscapture.robots.sim import SimBackend, SimConfig
     from dresscapture.sim.replanning import replan_on_twin
     from dresscapture.sim.scene import TIMESTEP
+    from dresscapture.sim.trial import twin_trial
 
     config = SimConfig.posture(psi_deg, args.garment, realtime=args.realtime, seed=args.seed)
     config = dataclasses.replace(config, free_lead=TIMESTEP)  # one re-plan per control cycle
@@ -272,7 +276,12 @@ def _replan_twin(
         return 0
     with SimBackend(config) as robot:
         keypoints = _twin_keypoints(robot, args)
-        trial = replan_on_twin(robot, policy, keypoints, arms=arms, speed_cap=args.speed)
+        trial = replan_on_twin(
+            robot, policy, keypoints, arms=arms, speed_cap=args.speed, store=store,
+            trial=twin_trial(config, operator=args.operator, notes="replay, re-planned"),
+        )  # fmt: skip
+    if trial.session_id is not None:
+        print(f"recorded session {trial.session_id}")
     print(
         f"re-planned {trial.frame_updates} times over {trial.duration:.1f} s; largest distance "
         f"from the re-planned path {1e3 * trial.max_tracking_error:.1f} mm"
@@ -371,7 +380,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--replan",
         action="store_true",
         help="twin: re-estimate the frame and psi from the tracked keypoints and re-query the "
-        "GMRs at every control cycle while dressing (the studies' online re-planning)",
+        "GMRs at every control cycle while dressing (the studies' online re-planning); "
+        "recorded as a replay session with --store",
     )
     parser.add_argument("--points", type=int, default=200, help="samples of the generated path")
     parser.add_argument(

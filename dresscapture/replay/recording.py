@@ -66,9 +66,12 @@ class ReplayRecording:
         self._cpu = 0.0
         self._end: tuple[SessionEnd, str] = (SessionEnd.INTERRUPTED, "the replay did not finish")
 
-    def start(self, path: TimedPath, keypoints: KeypointSet | None = None) -> None:
+    def start(
+        self, path: TimedPath, keypoints: KeypointSet | None = None, source: str = "replay"
+    ) -> None:
         """Create the file and record the path about to be executed (and the keypoints it was
-        generated for, which give the session its ψ and dressing frame)."""
+        generated for, which give the session its ψ and dressing frame); ``source`` names what
+        executes it on ``/path``."""
         self.store.create()
         now = self.backend.read_state().time
         self._writer = SessionWriter(
@@ -82,8 +85,8 @@ class ReplayRecording:
         if keypoints is not None:
             self._writer.write_keypoints(keypoints, now)
             self._writer.write_event(now, EventKind.KEYPOINTS_SET, "the replay's posture")
-        self._writer.write_path(now, path, "replay")
-        self._writer.write_event(now, EventKind.PATH_STARTED, "replay")
+        self._writer.write_path(now, path, source)
+        self._writer.write_event(now, EventKind.PATH_STARTED, source)
 
     def write_states(self, states: Sequence[RobotState]) -> None:
         """Every executed state (the ``on_states`` of :class:`~dresscapture.replay.Replay`)."""
