@@ -80,3 +80,31 @@ def test_preview_then_esc_stops_the_replay_and_the_session_says_so(qtbot, panel)
     session = read_session(panel.runner.store.path_of(trial.session_id))
     assert session.summary.ended is EndReason.STOPPED
     assert session.summary.trial.kind == "replay" and len(session.arms[0]) > 0
+
+
+def test_re_planning_online_is_a_checkbox_and_esc_stops_it_with_its_session(qtbot, panel):
+    assert panel.replan.isEnabled() and not panel.replan.isChecked()
+    panel.replan.setChecked(True)
+    robot = panel.runner.backend
+    with qtbot.waitSignal(panel.finished, timeout=120_000) as finished:
+        panel.run_button.click()
+        assert not panel.replan.isEnabled()  # not while it runs
+        qtbot.waitUntil(lambda: panel.state.text().startswith("dressing"), timeout=60_000)
+        began = robot.read_state().time
+        qtbot.waitUntil(lambda: robot.read_state().time >= began + 0.3, timeout=60_000)
+        assert robot.mode is Mode.GUIDING  # the follower guides the arms target by target
+        assert _key(panel, QtCore.Qt.Key.Key_Escape)
+    trial = finished.args[0]
+    assert trial.replay is None and trial.replanned.stopped
+    assert panel.state.text() == "stopped: by the operator"
+    assert panel.effectiveness.text() == as_percent(trial.effectiveness)  # measured anyway
+    assert "largest distance from the re-planned path" in panel.result_text.text()
+    assert robot.mode is Mode.HOLD  # halted where they were
+    assert trial.measured_spherical.shape[0] == 2 and trial.measured_spherical.shape[1] > 50
+    session = read_session(panel.runner.store.path_of(trial.session_id))
+    assert session.summary.ended is EndReason.STOPPED and session.summary.trial.kind == "replay"
+    entry = panel.runner.store.entry(trial.session_id)
+    assert "re-planned on the twin" in entry.notes
+    assert entry.effectiveness == pytest.approx(trial.effectiveness)
+    panel.set_runner(None)  # no twin, nothing to track: the box goes off
+    assert not panel.replan.isEnabled() and not panel.replan.isChecked()

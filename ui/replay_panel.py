@@ -51,6 +51,14 @@ class ReplayPanel(QtWidgets.QWidget):
         self.dual = QtWidgets.QRadioButton("both arms (bimanual)")
         self.single = QtWidgets.QRadioButton("arm 1 only (single-arm baseline)")
         self.dual.setChecked(True)
+        self.replan = QtWidgets.QCheckBox("re-plan online from the tracked arm (twin)")
+        self.replan.setToolTip(
+            "While the arms dress, re-estimate the dressing frame and ψ from the subject's "
+            "tracked keypoints each time the twin's states are read and re-query the GMRs, as "
+            "`dresscapture replay --backend sim --replan` does. The arms then follow targets one "
+            "by one: the replay's planned-path checks (guard band, workspace) do not apply. "
+            "The real arms have no keypoint tracker yet."
+        )
         self.speed = QtWidgets.QDoubleSpinBox()
         self.speed.setRange(0.01, 0.25)
         self.speed.setSingleStep(0.01)
@@ -97,6 +105,7 @@ class ReplayPanel(QtWidgets.QWidget):
         arms_box.addWidget(self.dual)
         arms_box.addWidget(self.single)
         form.addRow("arms", arms_box)
+        form.addRow("strategy", self.replan)
         form.addRow("speed cap", self.speed)
         buttons = QtWidgets.QHBoxLayout()
         buttons.addWidget(self.preview_button)
@@ -135,6 +144,8 @@ class ReplayPanel(QtWidgets.QWidget):
         self.preview = None
         self.plots.clear_panels()
         self.from_slider.setEnabled(runner is not None and runner.can_set_posture)
+        if runner is None or not runner.is_twin:
+            self.replan.setChecked(False)
         self.apply_psi.setEnabled(self.from_slider.isEnabled())
         self.psi.setEnabled(self.from_slider.isEnabled())
         self._update()
@@ -150,6 +161,7 @@ class ReplayPanel(QtWidgets.QWidget):
         self.stop_button.setEnabled(self.running)
         for widget in (self.dual, self.single, self.speed):
             widget.setEnabled(not self.running)
+        self.replan.setEnabled(self.runner is not None and self.runner.is_twin and not self.running)
         if self.runner is not None:
             has_keypoints = self.runner.has_keypoints
             self.from_keypoints.setEnabled(has_keypoints and not self.running)
@@ -198,9 +210,10 @@ class ReplayPanel(QtWidgets.QWidget):
         if preview is None:
             return
         runner = self.runner
+        replan = self.replan.isChecked() and self.replan.isEnabled()
 
         def work(report: Report, cancel: threading.Event) -> ReplayTrial:
-            return runner.run(preview, report)
+            return runner.run(preview, report, replan=replan)
 
         task = Task("replay", work, self)
         task.progress.connect(lambda _, message: self.state.setText(message))
@@ -227,15 +240,22 @@ class ReplayPanel(QtWidgets.QWidget):
     def _on_done(self, trial: ReplayTrial) -> None:
         self._task = None
         self.trial = trial
-        self.state.setText(f"{trial.replay.reason.value}: {trial.replay.message}")
+        self.state.setText(trial.state_text)
         self.effectiveness.setText(
             "not measured" if trial.effectiveness is None else as_percent(trial.effectiveness)
         )
-        speeds = ", ".join(
-            f"arm {a + 1} {s:.3f} m/s"
-            for a, s in zip(trial.replay.arms, trial.replay.peak_speed, strict=True)
-        )
-        lines = [f"measured peak speed: {speeds}"]
+        if trial.replay is not None:
+            speeds = ", ".join(
+                f"arm {a + 1} {s:.3f} m/s"
+                for a, s in zip(trial.replay.arms, trial.replay.peak_speed, strict=True)
+            )
+            lines = [f"measured peak speed: {speeds}"]
+        else:
+            assert trial.replanned is not None
+            lines = [
+                "largest distance from the re-planned path: "
+                f"{1e3 * trial.replanned.max_tracking_error:.1f} mm"
+            ]
         if trial.fell_off:
             lines.append("the garment fell off the arm")
         if trial.session_id:

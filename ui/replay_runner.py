@@ -3,9 +3,11 @@
 Every step is a core call, the ones ``dresscapture replay`` makes: :meth:`BimanualPolicy.
 generate`, :func:`dresscapture.replay.plan_replay` for the preview; on the twin
 :func:`dresscapture.sim.trial.replay_on_twin` (grasp, plan, run recorded into the store,
-settle, measure the effectiveness into the session's annotation), on the real arms the plan and
-:func:`dresscapture.replay.recording.run_recorded`. Stop reaches the running
-:class:`~dresscapture.replay.Replay` from any thread.
+settle, measure the effectiveness into the session's annotation) — or, re-planning online
+(``replay --backend sim --replan``), :func:`dresscapture.sim.replanning.replan_on_twin` —, on
+the real arms the plan and :func:`dresscapture.replay.recording.run_recorded`. Stop reaches the
+running :class:`~dresscapture.replay.Replay` (or halts the re-planning follower) from any
+thread.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import logging
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,6 +36,9 @@ from dresscapture.robots.base import Backend, Mode
 from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.records import TrialInfo
 from dresscapture.session.store import SessionStore
+
+if TYPE_CHECKING:
+    from dresscapture.sim.replanning import ReplannedTrial
 
 FloatArray = NDArray[np.float64]
 Keypoints = tuple[FloatArray, FloatArray, FloatArray]
@@ -58,13 +64,29 @@ class ReplayPreview:
 class ReplayTrial:
     """The result of one replay."""
 
-    replay: ReplayResult
+    replay: ReplayResult | None
+    """How the replay ran; ``None`` when the arms followed the re-planning follower."""
     effectiveness: float | None
     """Measured by the twin (fraction; 0 when the garment fell off), ``None`` on real arms."""
     fell_off: bool
     measured_spherical: FloatArray | None
     """The executed path of each moving arm in the posture's frame, (A, K, 3) r, θ, φ."""
     session_id: str | None = None
+    replanned: ReplannedTrial | None = None
+    """How the re-planned dressing ran (``None`` for a replay)."""
+
+    @property
+    def state_text(self) -> str:
+        """How it ended, in a line."""
+        if self.replay is not None:
+            return f"{self.replay.reason.value}: {self.replay.message}"
+        assert self.replanned is not None
+        if self.replanned.stopped:
+            return "stopped: by the operator"
+        return (
+            f"completed: re-planned {self.replanned.frame_updates} times over "
+            f"{self.replanned.duration:.1f} s"
+        )
 
 
 class ReplayRunner:
@@ -180,20 +202,35 @@ class ReplayRunner:
             covariances=path.position_covariances,
         )
 
-    def run(self, preview: ReplayPreview, report: Callable[[float, str], None]) -> ReplayTrial:
+    def run(
+        self,
+        preview: ReplayPreview,
+        report: Callable[[float, str], None],
+        *,
+        replan: bool = False,
+    ) -> ReplayTrial:
         """Execute the previewed path with the guards and measure it. Blocks.
 
         On the twin this is ``dresscapture replay --backend sim``'s function
         (:func:`dresscapture.sim.trial.replay_on_twin`: grasp, plan, run recorded, settle,
-        measure into the session's annotation); on the real arms the CLI's plan and
-        :func:`dresscapture.replay.recording.run_recorded`."""
+        measure into the session's annotation), with ``replan`` that of ``--replan``
+        (:func:`dresscapture.sim.replanning.replan_on_twin`: the frame and ψ re-estimated from
+        the tracked subject as the arms dress, recorded and measured alike); on the real arms
+        the CLI's plan and :func:`dresscapture.replay.recording.run_recorded`."""
         backend = self.backend
         if backend is None:
             raise BackendError("no backend is connected")
+        if replan and not self.is_twin:
+            raise BackendError(
+                "re-planning needs the person's keypoints tracked while the arms move: the "
+                "twin tracks its subject, the real arms have no tracker yet"
+            )
         self._stop.clear()
         trial = self._trial() if self._trial is not None else None
         store = self.store if trial is not None else None
         path = preview.path
+        if replan:
+            return self._run_replanned(preview, report, store, trial)
 
         def confirm(plan: ReplayPlan) -> bool:
             report(0.4, f"replaying ({plan.path.duration:.1f} s planned)")
@@ -247,6 +284,43 @@ class ReplayRunner:
             else None
         )
         return ReplayTrial(result, effectiveness, fell_off, measured, session_id)
+
+    def _run_replanned(
+        self,
+        preview: ReplayPreview,
+        report: Callable[[float, str], None],
+        store: SessionStore | None,
+        trial: TrialInfo | None,
+    ) -> ReplayTrial:
+        from dresscapture.sim.replanning import replan_on_twin
+        from dresscapture.sim.trial import Keypoints as TwinKeypoints
+
+        assert self.policy is not None
+        report(0.1, "grasping the garment")
+
+        def on_start(_time: float, duration: float) -> None:
+            report(0.4, f"dressing, re-planned online ({duration:.1f} s)")
+
+        done = replan_on_twin(
+            self.backend,  # type: ignore[arg-type]
+            self.policy,
+            TwinKeypoints(*preview.keypoints),
+            arms=preview.arms,
+            speed_cap=preview.speed_cap,
+            on_start=on_start,
+            store=store,
+            trial=trial,
+            stop=self._stop,
+        )
+        measured = (
+            np.stack([preview.path.frame.to_spherical(p) for p in done.positions])
+            if done.positions.shape[1]
+            else None
+        )
+        outcome = done.outcome
+        return ReplayTrial(
+            None, outcome.effectiveness, outcome.fell_off, measured, done.session_id, done
+        )
 
     def _running(self, replay: Replay) -> None:
         """The replay about to run: Stop reaches it from now on (any thread)."""

@@ -171,7 +171,7 @@ def run(out: Path, store: Path, demos: Sequence[float], replay_psi: float) -> in
         drive.shot("replay")
         trial = replay.trial
         if trial is not None:
-            print(f"replay: {trial.replay.reason.value} — {trial.replay.message}")
+            print(f"replay: {trial.state_text}")
             print(f"dressing effectiveness: {replay.effectiveness.text()}")
         print(window.training.summary.text())
     finally:
