@@ -89,6 +89,14 @@ class ReplayTrial:
         )
 
 
+def _in_frame(path: GeneratedPath, positions: FloatArray) -> FloatArray | None:
+    """Executed positions (A, K, 3) world in the path's dressing frame, (A, K, 3) r, θ, φ;
+    ``None`` when nothing was executed."""
+    if not positions.shape[1]:
+        return None
+    return np.stack([path.frame.to_spherical(p) for p in positions])
+
+
 class ReplayRunner:
     """Runs replays of the active policy on the app's backend, one at a time.
 
@@ -278,11 +286,7 @@ class ReplayRunner:
         finally:
             with self._lock:
                 self._replay = None
-        measured = (
-            np.stack([path.frame.to_spherical(p) for p in result.positions])
-            if result.positions.shape[1]
-            else None
-        )
+        measured = _in_frame(path, result.positions)
         return ReplayTrial(result, effectiveness, fell_off, measured, session_id)
 
     def _run_replanned(
@@ -312,11 +316,7 @@ class ReplayRunner:
             trial=trial,
             stop=self._stop,
         )
-        measured = (
-            np.stack([preview.path.frame.to_spherical(p) for p in done.positions])
-            if done.positions.shape[1]
-            else None
-        )
+        measured = _in_frame(preview.path, done.positions)
         outcome = done.outcome
         return ReplayTrial(
             None, outcome.effectiveness, outcome.fell_off, measured, done.session_id, done

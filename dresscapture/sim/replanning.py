@@ -38,7 +38,14 @@ from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.records import TrialInfo
 from dresscapture.session.store import SessionStore
 from dresscapture.sim.expert import Approach, run_driver
-from dresscapture.sim.trial import SETTLE, Keypoints, Outcome, grasp_garment, twin_trial
+from dresscapture.sim.trial import (
+    SETTLE,
+    Keypoints,
+    Outcome,
+    annotate_measured,
+    grasp_garment,
+    twin_trial,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -186,17 +193,16 @@ def replan_on_twin(
     state = robot.garment_state()
     value = 0.0 if state.fell_off else dressing_effectiveness(state.armscye, elbow, shoulder)
     outcome = Outcome(effectiveness=float(value), fell_off=state.fell_off, armscye=state.armscye)
-    session_id = recording.session_id if recording is not None else None
-    if store is not None and session_id is not None:
+    session_id = None
+    if recording is not None:
+        session_id = recording.session_id
         who = "both arms" if len(arms) == 2 else "arm 1 alone"
-        store.annotate(
+        annotate_measured(
+            recording.store,
             session_id,
-            effectiveness=outcome.effectiveness,
-            effectiveness_source="measured",
-            notes=f"re-planned on the twin, {who}, {'stopped' if stopped else 'completed'}",
+            outcome,
+            f"re-planned on the twin, {who}, {'stopped' if stopped else 'completed'}",
         )
-        if outcome.fell_off:
-            store.annotate(session_id, outcome="fell_off")
     positions = np.stack(executed, axis=1) if executed else np.zeros((len(arms), 0, 3))
     return ReplannedTrial(
         outcome, follower.max_tracking_error, follower.frame_updates, duration, positions,

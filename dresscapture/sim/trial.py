@@ -266,16 +266,26 @@ def replay_on_twin(
     robot.run_for(SETTLE)
     measured = outcome(robot, keypoints)
     if store is not None and session_id is not None:
-        store.annotate(
+        annotate_measured(
+            store,
             session_id,
-            effectiveness=measured.effectiveness,
-            effectiveness_source="measured",
-            notes=f"replay on the twin, {'both arms' if len(arms) == 2 else 'arm 1 alone'}, "
+            measured,
+            f"replay on the twin, {'both arms' if len(arms) == 2 else 'arm 1 alone'}, "
             f"{result.reason.value}",
         )
-        if measured.fell_off:
-            store.annotate(session_id, outcome="fell_off")
     return PathTrial(keypoints, measured, result, session_id)
+
+
+def annotate_measured(store: SessionStore, session_id: str, measured: Outcome, notes: str) -> None:
+    """Write the twin's measured effectiveness (and a fall-off) into a session's annotation."""
+    store.annotate(
+        session_id,
+        effectiveness=measured.effectiveness,
+        effectiveness_source="measured",
+        notes=notes,
+    )
+    if measured.fell_off:
+        store.annotate(session_id, outcome="fell_off")
 
 
 def run_path_trial(
