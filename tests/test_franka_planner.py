@@ -10,6 +10,7 @@ waypoint the arm was heading for; a planner that keeps failing is the arm's erro
 from __future__ import annotations
 
 import logging
+import threading
 import time
 
 import numpy as np
@@ -195,6 +196,52 @@ def test_recovery_ends_a_motion_the_faults_halt_left_running(failing_pair, backe
     backend.recover()
     assert backend.fault is None
     assert not other.commanded and other.last_stop_motion == "CartesianStopMotion"
+    limit = wall_timeout(backend, 0.5)
+    backend.set_mode(Mode.HOLD)
+    assert wait_for_fault(backend, 0.5, limit) is None
+    assert all(arm.in_motion.is_set() and arm.holding for arm in backend._arms)
+
+
+def test_recovery_waits_for_the_faults_halt_to_end(failing_pair, backend, monkeypatch):
+    """The fault is recorded, and the caller told, before its halt of the other arm has ended
+    (the halt runs in the faulting arm's reader thread). Recovering while it still runs would
+    let its stop motion end the next mode's motion. Here the fault's halt of arm 2 is held back
+    until recovery has been asked for."""
+    other = backend._arms[1]
+    backend.set_mode(Mode.GUIDING)
+    wait_still(backend, 0)
+    limit = wall_timeout(backend, 2.0)
+    release, held = threading.Event(), threading.Event()
+    order: list[str] = []
+    real_halt, real_recover = other.halt, other.recover
+
+    def held_halt():
+        if not held.is_set():  # the fault's halt
+            held.set()
+            release.wait(HANG_GUARD)
+            real_halt()
+            order.append("the fault's halt ended")
+        else:
+            real_halt()
+
+    def recover():
+        order.append("arm 2 recovered")
+        return real_recover()
+
+    monkeypatch.setattr(other, "halt", held_halt)
+    monkeypatch.setattr(other, "recover", recover)
+    failing_pair.fail_next_motions(HOLD_RESTARTS + 1)  # arm 1's hold and each of its restarts
+    backend.set_mode(Mode.HOLD, arms=(0,))
+    error = wait_for_fault(backend, 2.0, limit)
+    assert error is not None and "arm 'left'" in str(error)
+    assert held.wait(limit)
+    recovering = threading.Thread(target=backend.recover)
+    recovering.start()
+    recovering.join(timeout=1.0)  # how long recovery is given to run ahead of the halt
+    release.set()
+    recovering.join(timeout=HANG_GUARD)
+    assert order == ["the fault's halt ended", "arm 2 recovered"]
+    assert backend.fault is None and other.last_stop_motion == "TorqueStopMotion"
     limit = wall_timeout(backend, 0.5)
     backend.set_mode(Mode.HOLD)
     assert wait_for_fault(backend, 0.5, limit) is None

@@ -14,7 +14,7 @@ from dresscapture.session.store import SessionStore
 from dresscapture.sim.scene import SceneConfig, build_scene
 from dresscapture.sim.subject import SubjectArm
 from dresscapture.sim.twin import Twin
-from dresscapture.studies.motion import STRATEGIES
+from dresscapture.studies.motion import CELLS, STRATEGIES
 from dresscapture.studies.movement import ArmMotion
 from dresscapture.synthetic import synthetic_demonstrations
 from tests.study_support import N_DEMOS, cache_with_gmr, read_study
@@ -131,3 +131,29 @@ def test_replay_replan_on_the_twin_is_recorded_as_a_replay_session(capsys, tmp_p
     assert times[-1] - times[0] == pytest.approx(duration, abs=0.05)
     kinds = [e.kind for e in session.events]
     assert "keypoints_set" in kinds and "path_started" in kinds and kinds[-1] == "stop"
+
+
+@pytest.mark.full
+@pytest.mark.timeout(7200)
+def test_motion_at_full_size(tmp_path):
+    out = tmp_path / "motion"
+    assert main(["study", "motion", "--out", str(out)]) == 0
+    rows = read_study(out)["rows"]
+    expected = sum(len(STRATEGIES) - (latency > 0) for *_, latency in CELLS)
+    assert len(rows) == expected and all(set(r) >= KEYS for r in rows)
+
+    def cells(strategy, motion, amplitudes, latency=0.0):
+        return [r for r in rows if r["strategy"] == strategy and r["motion"] == motion
+                and r["amplitude"] in amplitudes and r["latency_s"] == latency]  # fmt: skip
+
+    # The claim: re-planning at the control rate keeps the tight dual effectiveness at
+    # or above 90 % under a ±10° elbow drift, and follows the moving arm more closely.
+    drift = cells("replan", "drift", (10.0, -10.0))
+    static = cells("static", "drift", (10.0, -10.0))
+    assert len(drift) == 2 and len(static) == 2
+    assert np.mean([r["effectiveness"] for r in drift]) >= 0.90
+    assert max(r["max_tracking_error_mm"] for r in drift) < min(
+        r["max_tracking_error_mm"] for r in static
+    )
+    report = (out / "report.md").read_text()
+    assert "![motion](motion.png)" in report and "What it found" in report

@@ -107,6 +107,10 @@ class FrankaBackend(Backend):
         self._fault: BackendError | None = None
         self._reconnect = False
         """Whether recovering from the fault takes a new connection (the readers stopped)."""
+        self._fault_halted = threading.Event()
+        """Set unless the first fault's halt of the other arms (:meth:`_on_fault`, in the
+        faulting arm's reader thread) still runs: :meth:`recover` waits for it."""
+        self._fault_halted.set()
         self._follow_arms: tuple[int, ...] = ()
         self._follow_end_seq = 0
         self._follow_ends: dict[int, np.ndarray] = {}
@@ -265,9 +269,17 @@ class FrankaBackend(Backend):
             if first:
                 self._fault = error
                 self._reconnect = robot_alive
+                self._fault_halted.clear()
             self._ready.notify_all()
         if not first:
             return
+        try:
+            self._halt_after_fault(index, error, robot_alive=robot_alive)
+        finally:
+            self._fault_halted.set()
+
+    def _halt_after_fault(self, index: int, error: BackendError, *, robot_alive: bool) -> None:
+        """The halt of :meth:`_on_fault`, once its fault is recorded."""
         _log.error("%s", error)
         # Halt every other arm, ramped down. A faulty robot has already stopped: a reflex or a
         # robot error stops it, and a robot whose connection is lost stops itself when its
@@ -650,6 +662,15 @@ class FrankaBackend(Backend):
     def recover(self) -> None:
         """Automatic error recovery on both arms; reconnects an arm whose connection was lost."""
         self.require_connected()
+        # The fault is recorded (and drain() raises it) before its halt of the other arms has
+        # ended: recovering while that halt still runs would race its stop motions against the
+        # next mode's motion.
+        wait = N_ARMS * 2 * STOP_TIMEOUT + 1.0  # each arm's halt: its stop motion, robot.stop()
+        if not self._fault_halted.wait(wait):
+            raise BackendError(
+                f"the arms' halt after the fault did not end within {wait:.0f} s; press the "
+                "emergency stop, then run `dresscapture robot recover`"
+            )
         with self._lock:
             fault, self._fault = self._fault, None
         lost = fault is not None and "lost the connection" in str(fault)
