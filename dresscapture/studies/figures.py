@@ -114,7 +114,8 @@ def arm_size_figures(rows: list[dict[str, Any]], out: Path) -> list[Path]:
             axis.set_xticks(range(len(FOREARM_M)), [f"{100 * v:.1f}" for v in FOREARM_M])
             axis.set_yticks(range(len(UPPER_ARM_M)), [f"{100 * v:.1f}" for v in UPPER_ARM_M])
             axis.set_xlabel("forearm (cm)")
-            axis.set_ylabel("upper arm (cm)")
+            if j == 0:  # the rows share their upper-arm lengths
+                axis.set_ylabel("upper arm (cm)")
             who = "both arms" if arms == "dual" else "arm 1 alone"
             axis.set_title(f"{who}, circumference {100 * circumference:.1f} cm", fontsize=9)
     if image is not None:
