@@ -129,9 +129,9 @@ def test_table_one_at_the_papers_postures(tmp_path, capsys):
 @pytest.mark.full
 @pytest.mark.xfail(
     strict=True,
-    reason="the twin's tight single cell is bimodal: 8 of 12 paper postures jam with the far side "
-    "caught just below the elbow (17-18 %, pulled side ~50 %), 4 show the paper's pattern "
-    "(48-68 %); mean 30.7 % against the paper's 58.9 %",
+    reason="the twin's tight single cell is bimodal: 7 of 12 paper postures jam with the far side "
+    "caught just below the elbow (17-19 %, pulled side ~50 %), 4 show the paper's pattern "
+    "(49-65 %), one falls off; mean 30.4 % against the paper's 58.9 %",
 )
 def test_tight_single_at_the_papers_postures_lies_within_ten_points_of_the_paper(tmp_path):
     out = tmp_path / "eval"
