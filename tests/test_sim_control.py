@@ -7,7 +7,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from dresscapture.sim.control import CartesianImpedance, ImpedanceGains, ImpedancePair
+from dresscapture.sim.control import (
+    CartesianImpedance,
+    ImpedanceGains,
+    ImpedancePair,
+    stacked_solve,
+)
 from dresscapture.sim.scene import SceneConfig, build_scene
 from dresscapture.sim.subject import SubjectArm
 from dresscapture.sim.twin import Twin
@@ -50,6 +55,17 @@ def test_both_arms_in_one_pass_give_exactly_the_per_arm_torques(scene, gains):
         )
         got = pair.torques(data, positions, velocities, rotations, q_rests)
         assert np.array_equal(got, expected), np.abs(got - expected).max()
+
+
+def test_the_stacked_solve_is_numpys_solve_to_the_last_bit():
+    rng = np.random.default_rng(3)
+    for scale in (1e-6, 1.0, 1e4):
+        jac = scale * rng.normal(size=(2, 6, 7))
+        gram = np.matmul(jac, jac.transpose(0, 2, 1)) + 1e-6
+        rhs = rng.normal(size=(2, 6, 1))
+        got = stacked_solve(gram, rhs)
+        assert got.shape == (2, 6, 1)
+        assert np.array_equal(got, np.linalg.solve(gram, rhs))
 
 
 def test_the_reported_state_is_the_simulations_and_owns_its_arrays(scene):

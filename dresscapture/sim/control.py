@@ -16,6 +16,7 @@ subject's arm: the arm lags its target by at most ``F_max / K_t`` plus what damp
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -27,6 +28,28 @@ from dresscapture.sim.scene import ArmHandles
 from dresscapture.sim.subject import SceneConfigError
 
 FloatArray = NDArray[np.float64]
+
+
+def _stacked_solve() -> Callable[[FloatArray, FloatArray], FloatArray]:
+    """``np.linalg.solve`` for stacks of float64 systems ``(n, 6, 6) x (n, 6, 1)``, calling the
+    LAPACK ``gesv`` gufunc that ``np.linalg.solve`` itself calls, without its per-call checks and
+    its ``errstate`` context: on a pair of 6×6 systems the wrapper costs about 13 of its 16 µs,
+    a third of both arms' controllers per step. The same routine with the same signature gives
+    the same bits (``tests/test_sim_control.py`` checks it). The systems solved here are
+    ``J J^T + eps I``, positive definite, so the singular-matrix error the wrapper would raise
+    cannot occur; where numpy has no such gufunc, the public function is used."""
+    gufunc = getattr(getattr(np.linalg, "_umath_linalg", None), "solve", None)
+
+    def solve(a: FloatArray, b: FloatArray) -> FloatArray:
+        if gufunc is None:  # pragma: no cover - numpy without the private gufunc module
+            return np.asarray(np.linalg.solve(a, b))
+        return np.asarray(gufunc(a, b, signature="dd->d"))
+
+    return solve
+
+
+#: The stacked solve of :class:`ImpedancePair` (:func:`_stacked_solve`).
+stacked_solve = _stacked_solve()
 
 
 @dataclass(frozen=True)
@@ -183,6 +206,7 @@ class ImpedancePair:
         self._lower = np.array([c._lower for c in controllers])
         self._upper = np.array([c._upper for c in controllers])
         self._jac = np.zeros((n, 6, self._dofs.shape[1]))
+        self._jac_t = self._jac.transpose(0, 2, 1)
         self._eps = controllers[0]._eps
         # The translational and rotational terms as one (n, 6) wrench, K (error) + D (target
         # velocity - twist): the target's angular velocity is zero, and K_r e_r + D_r (0 - w)
@@ -192,6 +216,35 @@ class ImpedancePair:
         self._error = np.zeros((n, 6))
         self._target_velocity = np.zeros((n, 6))
         self._quat = np.empty(4)
+        self._rotation = np.empty((n, 3, 3))
+        # Column-shaped copies for the joint-space terms (the same element-wise arithmetic).
+        self._dofs_col, self._qpos_col = self._dofs[..., None], self._qpos[..., None]
+        self._kn_col, self._dn_col = self._kn[..., None], self._dn[..., None]
+        self._lower_col, self._upper_col = self._lower[..., None], self._upper[..., None]
+        self._linear_error, self._linear_velocity = self._error[:, :3], self._target_velocity[:, :3]
+        # Views made once: each arm's Jacobian blocks (MuJoCo's buffers and this pair's stack),
+        # its rotation matrix flat, and the rotational part of its error.
+        self._jac_copies = [
+            (c._model, c._jacp, c._jacr, c._site,
+             self._jac[k, :3], c._jacp[:, c._dofs], self._jac[k, 3:], c._jacr[:, c._dofs])
+            for k, c in enumerate(controllers)
+        ]  # fmt: skip
+        self._rotation_rows = [(self._rotation[k].reshape(9), self._error[k, 3:]) for k in range(n)]
+        self._bound: tuple[mujoco.MjData, FloatArray, FloatArray, FloatArray, FloatArray,
+                           FloatArray] | None = None  # fmt: skip
+
+    def _arrays(
+        self, data: mujoco.MjData
+    ) -> tuple[mujoco.MjData, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``data``'s qvel, qpos, site_xpos, site_xmat (as 3×3 matrices) and qfrc_bias, as
+        views kept from the first call with this ``data`` (each attribute read makes a new array
+        object; the memory behind them is the MjData's own for its whole life)."""
+        bound = self._bound
+        if bound is None or bound[0] is not data:
+            xmat = data.site_xmat.reshape(-1, 3, 3)
+            bound = (data, data.qvel, data.qpos, data.site_xpos, xmat, data.qfrc_bias)
+            self._bound = bound
+        return bound
 
     def torques(
         self,
@@ -204,35 +257,38 @@ class ImpedancePair:
         """Joint torques (n, 7), N m, of every arm: targets ``positions`` (n, 3) m,
         ``velocities`` (n, 3) m/s, ``rotations`` (n, 3, 3) and null-space postures ``q_rests``
         (n, 7) rad, as :meth:`CartesianImpedance.torques` takes them per arm."""
+        _, qvel, qpos, site_xpos, site_xmat, bias = self._arrays(data)
         jac = self._jac
-        for k, c in enumerate(self._controllers):
-            mujoco.mj_jacSite(c._model, data, c._jacp, c._jacr, c._site)
-            jac[k, :3] = c._jacp[:, c._dofs]
-            jac[k, 3:] = c._jacr[:, c._dofs]
-        jac_t = jac.transpose(0, 2, 1)
-        dq = data.qvel[self._dofs]
-        twist = np.matmul(jac, dq[..., None])[..., 0]
+        for model, jacp, jacr, site, to_p, from_p, to_r, from_r in self._jac_copies:
+            mujoco.mj_jacSite(model, data, jacp, jacr, site)
+            np.copyto(to_p, from_p)
+            np.copyto(to_r, from_r)
+        jac_t = self._jac_t
+        dq = qvel[self._dofs_col]  # (n, 7, 1): the joint-space terms stay columns
+        twist = np.matmul(jac, dq)[..., 0]
         error, quat = self._error, self._quat
-        np.subtract(positions, data.site_xpos[self._sites], out=error[:, :3])
-        rotation = np.matmul(
-            rotations, data.site_xmat[self._sites].reshape(-1, 3, 3).transpose(0, 2, 1)
-        )
-        for k in range(len(jac)):
-            mujoco.mju_mat2Quat(quat, rotation[k].ravel())
-            mujoco.mju_quat2Vel(error[k, 3:], quat, 1.0)
-        self._target_velocity[:, :3] = velocities
+        np.subtract(positions, site_xpos[self._sites], out=self._linear_error)
+        np.matmul(
+            rotations, site_xmat[self._sites].transpose(0, 2, 1),
+            out=self._rotation,
+        )  # fmt: skip
+        for flat, rotational_error in self._rotation_rows:
+            mujoco.mju_mat2Quat(quat, flat)
+            mujoco.mju_quat2Vel(rotational_error, quat, 1.0)
+        np.copyto(self._linear_velocity, velocities)
         wrench = self._k6 * error + self._d6 * (self._target_velocity - twist)
         # Each arm's force and moment bounded on its own norm, as _clip_norm does.
         parts = wrench.reshape(-1, 2, 3)
-        norms = np.sqrt((parts * parts).sum(axis=2))
+        norms = np.sqrt(np.add.reduce(parts * parts, axis=2))  # ndarray.sum's own reduction
         over = norms > self._limits
-        if over.any():
+        if np.count_nonzero(over):
             scale = np.ones_like(norms)
             scale[over] = self._limits[over] / norms[over]
             parts *= scale[..., None]
-        posture = self._kn * (q_rests - data.qpos[self._qpos]) - self._dn * dq
+        posture = self._kn_col * (q_rests[..., None] - qpos[self._qpos_col]) - self._dn_col * dq
         gram = np.matmul(jac, jac_t) + self._eps
-        solved = np.linalg.solve(gram, np.matmul(jac, posture[..., None]))
-        projected = posture - np.matmul(jac_t, solved)[..., 0]
-        tau = np.matmul(jac_t, wrench[..., None])[..., 0] + projected + data.qfrc_bias[self._dofs]
-        return np.clip(tau, self._lower, self._upper)
+        solved = stacked_solve(gram, np.matmul(jac, posture))
+        projected = posture - np.matmul(jac_t, solved)
+        tau = np.matmul(jac_t, wrench[..., None]) + projected + bias[self._dofs_col]
+        # np.clip's bits from its two ufuncs, without the wrapper (a microsecond or two a call).
+        return np.minimum(np.maximum(tau, self._lower_col), self._upper_col)[..., 0]
