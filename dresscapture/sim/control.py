@@ -16,8 +16,8 @@ subject's arm: the arm lags its target by at most ``F_max / K_t`` plus what damp
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -30,7 +30,12 @@ from dresscapture.sim.subject import SceneConfigError
 FloatArray = NDArray[np.float64]
 
 
-def _stacked_solve() -> Callable[[FloatArray, FloatArray], FloatArray]:
+#: numpy's own LAPACK ``gesv`` gufunc, the one ``np.linalg.solve`` calls (None where numpy has
+#: no such private module).
+_GESV = getattr(getattr(np.linalg, "_umath_linalg", None), "solve", None)
+
+
+def stacked_solve(a: FloatArray, b: FloatArray) -> FloatArray:
     """``np.linalg.solve`` for stacks of float64 systems ``(n, 6, 6) x (n, 6, 1)``, calling the
     LAPACK ``gesv`` gufunc that ``np.linalg.solve`` itself calls, without its per-call checks and
     its ``errstate`` context: on a pair of 6×6 systems the wrapper costs about 13 of its 16 µs,
@@ -38,18 +43,9 @@ def _stacked_solve() -> Callable[[FloatArray, FloatArray], FloatArray]:
     the same bits (``tests/test_sim_control.py`` checks it). The systems solved here are
     ``J J^T + eps I``, positive definite, so the singular-matrix error the wrapper would raise
     cannot occur; where numpy has no such gufunc, the public function is used."""
-    gufunc = getattr(getattr(np.linalg, "_umath_linalg", None), "solve", None)
-
-    def solve(a: FloatArray, b: FloatArray) -> FloatArray:
-        if gufunc is None:  # pragma: no cover - numpy without the private gufunc module
-            return np.asarray(np.linalg.solve(a, b))
-        return np.asarray(gufunc(a, b, signature="dd->d"))
-
-    return solve
-
-
-#: The stacked solve of :class:`ImpedancePair` (:func:`_stacked_solve`).
-stacked_solve = _stacked_solve()
+    if _GESV is None:  # pragma: no cover - numpy without the private gufunc module
+        return np.asarray(np.linalg.solve(a, b))
+    return np.asarray(_GESV(a, b, signature="dd->d"))
 
 
 @dataclass(frozen=True)
@@ -182,6 +178,10 @@ class JointHold:
         return np.clip(tau, self._limits[:, 0], self._limits[:, 1])
 
 
+#: An MjData and its qvel, qpos, site_xpos, site_xmat (3×3) and qfrc_bias arrays.
+_DataArrays = tuple[mujoco.MjData, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+
+
 class ImpedancePair:
     """:class:`CartesianImpedance` of several arms in one pass: the same control law and the
     same floating-point operations per arm (stacked matrix products, solves and element-wise
@@ -193,34 +193,39 @@ class ImpedancePair:
         self._controllers = controllers
         n = len(controllers)
         gains = [c.gains for c in controllers]
-        self._k = np.array([[g.stiffness] for g in gains])
-        self._d = np.array([[g.damping] for g in gains])
-        self._kr = np.array([[g.rotational_stiffness] for g in gains])
-        self._dr = np.array([[g.rotational_damping] for g in gains])
-        self._kn = np.array([[g.nullspace_stiffness] for g in gains])
-        self._dn = np.array([[g.nullspace_damping] for g in gains])
-        self._limits = np.array([[g.force_limit, g.torque_limit] for g in gains])
-        self._sites = np.array([c._site for c in controllers])
-        self._dofs = np.array([np.arange(c._dofs.start, c._dofs.stop) for c in controllers])
-        self._qpos = np.array([np.arange(c._qpos.start, c._qpos.stop) for c in controllers])
-        self._lower = np.array([c._lower for c in controllers])
-        self._upper = np.array([c._upper for c in controllers])
-        self._jac = np.zeros((n, 6, self._dofs.shape[1]))
-        self._jac_t = self._jac.transpose(0, 2, 1)
-        self._eps = controllers[0]._eps
+
+        def thrice(values: list[float]) -> FloatArray:
+            """One row per arm: its value for each of the three axes."""
+            return np.repeat(np.array(values)[:, None], 3, axis=1)
+
         # The translational and rotational terms as one (n, 6) wrench, K (error) + D (target
         # velocity - twist): the target's angular velocity is zero, and K_r e_r + D_r (0 - w)
         # rounds exactly as K_r e_r - D_r w does.
-        self._k6 = np.hstack([np.repeat(self._k, 3, axis=1), np.repeat(self._kr, 3, axis=1)])
-        self._d6 = np.hstack([np.repeat(self._d, 3, axis=1), np.repeat(self._dr, 3, axis=1)])
+        self._k6 = np.hstack([thrice([g.stiffness for g in gains]),
+                              thrice([g.rotational_stiffness for g in gains])])  # fmt: skip
+        self._d6 = np.hstack([thrice([g.damping for g in gains]),
+                              thrice([g.rotational_damping for g in gains])])  # fmt: skip
+        self._limits = np.array([[g.force_limit, g.torque_limit] for g in gains])
+        self._sites = np.array([c._site for c in controllers])
+
+        # The joint-space terms are columns (n, 7, 1): the same element-wise arithmetic as rows,
+        # and the matrix products take them without reshaping.
+        def columns(rows: list[Any]) -> NDArray[Any]:
+            return np.array(rows)[..., None]
+
+        self._kn = columns([[g.nullspace_stiffness] for g in gains])
+        self._dn = columns([[g.nullspace_damping] for g in gains])
+        self._dofs = columns([np.arange(c._dofs.start, c._dofs.stop) for c in controllers])
+        self._qpos = columns([np.arange(c._qpos.start, c._qpos.stop) for c in controllers])
+        self._lower = columns([c._lower for c in controllers])
+        self._upper = columns([c._upper for c in controllers])
+        self._jac = np.zeros((n, 6, self._dofs.shape[1]))
+        self._jac_t = self._jac.transpose(0, 2, 1)
+        self._eps = controllers[0]._eps
         self._error = np.zeros((n, 6))
         self._target_velocity = np.zeros((n, 6))
         self._quat = np.empty(4)
         self._rotation = np.empty((n, 3, 3))
-        # Column-shaped copies for the joint-space terms (the same element-wise arithmetic).
-        self._dofs_col, self._qpos_col = self._dofs[..., None], self._qpos[..., None]
-        self._kn_col, self._dn_col = self._kn[..., None], self._dn[..., None]
-        self._lower_col, self._upper_col = self._lower[..., None], self._upper[..., None]
         self._linear_error, self._linear_velocity = self._error[:, :3], self._target_velocity[:, :3]
         # Views made once: each arm's Jacobian blocks (MuJoCo's buffers and this pair's stack),
         # its rotation matrix flat, and the rotational part of its error.
@@ -230,12 +235,9 @@ class ImpedancePair:
             for k, c in enumerate(controllers)
         ]  # fmt: skip
         self._rotation_rows = [(self._rotation[k].reshape(9), self._error[k, 3:]) for k in range(n)]
-        self._bound: tuple[mujoco.MjData, FloatArray, FloatArray, FloatArray, FloatArray,
-                           FloatArray] | None = None  # fmt: skip
+        self._bound: _DataArrays | None = None
 
-    def _arrays(
-        self, data: mujoco.MjData
-    ) -> tuple[mujoco.MjData, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    def _arrays(self, data: mujoco.MjData) -> _DataArrays:
         """``data``'s qvel, qpos, site_xpos, site_xmat (as 3×3 matrices) and qfrc_bias, as
         views kept from the first call with this ``data`` (each attribute read makes a new array
         object; the memory behind them is the MjData's own for its whole life)."""
@@ -264,7 +266,7 @@ class ImpedancePair:
             np.copyto(to_p, from_p)
             np.copyto(to_r, from_r)
         jac_t = self._jac_t
-        dq = qvel[self._dofs_col]  # (n, 7, 1): the joint-space terms stay columns
+        dq = qvel[self._dofs]  # (n, 7, 1): the joint-space terms stay columns
         twist = np.matmul(jac, dq)[..., 0]
         error, quat = self._error, self._quat
         np.subtract(positions, site_xpos[self._sites], out=self._linear_error)
@@ -285,10 +287,10 @@ class ImpedancePair:
             scale = np.ones_like(norms)
             scale[over] = self._limits[over] / norms[over]
             parts *= scale[..., None]
-        posture = self._kn_col * (q_rests[..., None] - qpos[self._qpos_col]) - self._dn_col * dq
+        posture = self._kn * (q_rests[..., None] - qpos[self._qpos]) - self._dn * dq
         gram = np.matmul(jac, jac_t) + self._eps
         solved = stacked_solve(gram, np.matmul(jac, posture))
         projected = posture - np.matmul(jac_t, solved)
-        tau = np.matmul(jac_t, wrench[..., None]) + projected + bias[self._dofs_col]
+        tau = np.matmul(jac_t, wrench[..., None]) + projected + bias[self._dofs]
         # np.clip's bits from its two ufuncs, without the wrapper (a microsecond or two a call).
-        return np.minimum(np.maximum(tau, self._lower_col), self._upper_col)[..., 0]
+        return np.minimum(np.maximum(tau, self._lower), self._upper)[..., 0]
