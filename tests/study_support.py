@@ -67,3 +67,13 @@ def cache_with_gmr(target: Path) -> Path:
 
 def read_study(out: Path) -> dict:
     return json.loads((out / "study.json").read_text())
+
+
+def run_full_size(tmp_path: Path, name: str) -> tuple[Path, list[dict]]:
+    """``dresscapture study NAME`` at its full size into ``tmp_path / NAME``: that directory and
+    the rows of its ``study.json``."""
+    from dresscapture.cli import main
+
+    out = tmp_path / name
+    assert main(["study", name, "--out", str(out)]) == 0
+    return out, read_study(out)["rows"]

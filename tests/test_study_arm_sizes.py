@@ -11,7 +11,13 @@ import pytest
 
 from dresscapture.cli import main
 from dresscapture.studies.armsizes import CIRCUMFERENCE_M, FOREARM_M, UPPER_ARM_M
-from tests.study_support import N_DEMOS, cache_with_demos, cache_with_gmr, read_study
+from tests.study_support import (
+    N_DEMOS,
+    cache_with_demos,
+    cache_with_gmr,
+    read_study,
+    run_full_size,
+)
 
 ARGS = ["study", "arm-sizes", "--demos", str(N_DEMOS), "--workers", "2"]
 KEYS = {"forearm_m", "upper_arm_m", "circumference_m", "shoulder", "psi_deg", "arms",
@@ -76,7 +82,5 @@ def test_the_ray_executor_gives_the_same_rows_as_local_workers(local_run, tmp_pa
 @pytest.mark.full
 @pytest.mark.timeout(7200)
 def test_arm_sizes_at_full_size(tmp_path):
-    out = tmp_path / "arm-sizes"
-    assert main(["study", "arm-sizes", "--out", str(out)]) == 0
-    rows = read_study(out)["rows"]
+    _, rows = run_full_size(tmp_path, "arm-sizes")
     assert len(rows) == 2 * 30

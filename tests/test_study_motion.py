@@ -17,7 +17,7 @@ from dresscapture.sim.twin import Twin
 from dresscapture.studies.motion import CELLS, STRATEGIES
 from dresscapture.studies.movement import ArmMotion
 from dresscapture.synthetic import synthetic_demonstrations
-from tests.study_support import N_DEMOS, cache_with_gmr, read_study
+from tests.study_support import N_DEMOS, cache_with_gmr, read_study, run_full_size
 
 KEYS = {"motion", "amplitude", "strategy", "effectiveness", "fell_off", "max_tracking_error_mm"}
 
@@ -136,9 +136,7 @@ def test_replay_replan_on_the_twin_is_recorded_as_a_replay_session(capsys, tmp_p
 @pytest.mark.full
 @pytest.mark.timeout(7200)
 def test_motion_at_full_size(tmp_path):
-    out = tmp_path / "motion"
-    assert main(["study", "motion", "--out", str(out)]) == 0
-    rows = read_study(out)["rows"]
+    out, rows = run_full_size(tmp_path, "motion")
     expected = sum(len(STRATEGIES) - (latency > 0) for *_, latency in CELLS)
     assert len(rows) == expected and all(set(r) >= KEYS for r in rows)
 

@@ -20,7 +20,7 @@ import pytest
 
 from dresscapture.cli import main
 from dresscapture.learning.alternatives import POLICY_NAMES
-from tests.study_support import N_DEMOS, cache_with_demos, read_study
+from tests.study_support import N_DEMOS, cache_with_demos, read_study, run_full_size
 
 ARGS = ["study", "policies", "--trials", "1", "--demos", str(N_DEMOS)]
 KEYS = {"policy", "psi_deg", "held_out_rms_mm", "effectiveness", "train_s", "generate_ms"}
@@ -118,8 +118,6 @@ def test_rows_compare_every_policy_on_the_same_held_out_posture(killed_and_resum
 @pytest.mark.full
 @pytest.mark.timeout(7200)
 def test_policies_at_full_size(tmp_path):
-    out = tmp_path / "policies"
-    assert main(["study", "policies", "--out", str(out)]) == 0
-    rows = read_study(out)["rows"]
+    _, rows = run_full_size(tmp_path, "policies")
     assert {r["n_demos"] for r in rows} == {2, 4, 8}
     assert all(r["held_out_rms_mm"] is not None for r in rows if r["n_demos"] == 8)
