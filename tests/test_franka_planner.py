@@ -75,6 +75,27 @@ def wait_for_fault(backend, robot_seconds: float, limit: float) -> BackendError 
     raise AssertionError(f"{robot_seconds} s of robot time did not pass in {limit:.1f} s")
 
 
+def fault_arm_1_hold(failing_pair, backend) -> tuple[BackendError, float]:
+    """From guiding, arm 1's hold and each of its restarts fail: arm 1's fault, and the wall
+    clock allowed for it (:func:`wall_timeout`, measured before, while the robot still runs)."""
+    backend.set_mode(Mode.GUIDING)
+    wait_still(backend, 0)
+    limit = wall_timeout(backend, 2.0)
+    failing_pair.fail_next_motions(HOLD_RESTARTS + 1)  # arm 1's hold and each of its restarts
+    backend.set_mode(Mode.HOLD, arms=(0,))
+    error = wait_for_fault(backend, 2.0, limit)
+    assert error is not None and "arm 'left'" in str(error)
+    return error, limit
+
+
+def assert_both_hold_again(backend) -> None:
+    """After recovery both arms take a hold, which runs."""
+    limit = wall_timeout(backend, 0.5)
+    backend.set_mode(Mode.HOLD)
+    assert wait_for_fault(backend, 0.5, limit) is None
+    assert all(arm.in_motion.is_set() and arm.holding for arm in backend._arms)
+
+
 def test_a_hold_the_planner_fails_on_starts_again_where_the_arm_stands(
     failing_pair, backend, caplog
 ):
@@ -181,13 +202,7 @@ def test_recovery_ends_a_motion_the_faults_halt_left_running(failing_pair, backe
     leaves the robot refusing the next mode's motion ("Attempted to start multiple motions").
     """
     first, other = backend._arms
-    backend.set_mode(Mode.GUIDING)
-    wait_still(backend, 0)
-    limit = wall_timeout(backend, 2.0)
-    failing_pair.fail_next_motions(HOLD_RESTARTS + 1)  # arm 1's hold and each of its restarts
-    backend.set_mode(Mode.HOLD, arms=(0,))
-    error = wait_for_fault(backend, 2.0, limit)
-    assert error is not None and "arm 'left'" in str(error)
+    error, _ = fault_arm_1_hold(failing_pair, backend)
     assert first.hold_restarts == HOLD_RESTARTS and failing_pair.failures_left() == 0
     wait_arms_at_rest(backend)  # the fault's halt ended arm 2's guiding
     assert other.last_stop_motion == "TorqueStopMotion"
@@ -196,10 +211,7 @@ def test_recovery_ends_a_motion_the_faults_halt_left_running(failing_pair, backe
     backend.recover()
     assert backend.fault is None
     assert not other.commanded and other.last_stop_motion == "CartesianStopMotion"
-    limit = wall_timeout(backend, 0.5)
-    backend.set_mode(Mode.HOLD)
-    assert wait_for_fault(backend, 0.5, limit) is None
-    assert all(arm.in_motion.is_set() and arm.holding for arm in backend._arms)
+    assert_both_hold_again(backend)
 
 
 def test_recovery_waits_for_the_faults_halt_to_end(failing_pair, backend, monkeypatch):
@@ -208,9 +220,6 @@ def test_recovery_waits_for_the_faults_halt_to_end(failing_pair, backend, monkey
     let its stop motion end the next mode's motion. Here the fault's halt of arm 2 is held back
     until recovery has been asked for."""
     other = backend._arms[1]
-    backend.set_mode(Mode.GUIDING)
-    wait_still(backend, 0)
-    limit = wall_timeout(backend, 2.0)
     release, held = threading.Event(), threading.Event()
     order: list[str] = []
     real_halt, real_recover = other.halt, other.recover
@@ -230,10 +239,7 @@ def test_recovery_waits_for_the_faults_halt_to_end(failing_pair, backend, monkey
 
     monkeypatch.setattr(other, "halt", held_halt)
     monkeypatch.setattr(other, "recover", recover)
-    failing_pair.fail_next_motions(HOLD_RESTARTS + 1)  # arm 1's hold and each of its restarts
-    backend.set_mode(Mode.HOLD, arms=(0,))
-    error = wait_for_fault(backend, 2.0, limit)
-    assert error is not None and "arm 'left'" in str(error)
+    _, limit = fault_arm_1_hold(failing_pair, backend)
     assert held.wait(limit)
     recovering = threading.Thread(target=backend.recover)
     recovering.start()
@@ -242,7 +248,4 @@ def test_recovery_waits_for_the_faults_halt_to_end(failing_pair, backend, monkey
     recovering.join(timeout=HANG_GUARD)
     assert order == ["the fault's halt ended", "arm 2 recovered"]
     assert backend.fault is None and other.last_stop_motion == "TorqueStopMotion"
-    limit = wall_timeout(backend, 0.5)
-    backend.set_mode(Mode.HOLD)
-    assert wait_for_fault(backend, 0.5, limit) is None
-    assert all(arm.in_motion.is_set() and arm.holding for arm in backend._arms)
+    assert_both_hold_again(backend)
