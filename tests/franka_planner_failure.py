@@ -27,7 +27,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from tests.franka_servers import RequestSim
+from tests.franka_servers import Request, RequestSim
 
 #: The environment variable naming the file the test writes its request to.
 REQUEST_ENV = "DRESSCAPTURE_TEST_PLANNER_FAILURES"
@@ -47,11 +47,16 @@ class PlannerFailureSim(RequestSim):
     def fail_next_motions(self, count: int) -> None:
         """Make franky's planner fail at the start of the next ``count`` Cartesian or joint
         position motions (of any arm this process serves)."""
-        self.request.write_text(str(count))
+        self.request.write(str(count))
 
     def failures_left(self) -> int:
         """How many of the requested failures have not happened yet."""
-        return int(self.request.read_text())
+        return int(self.request.read())
+
+
+def _one_taken(left: str) -> str | None:
+    """The failures left once one is taken, if any is left."""
+    return str(int(left) - 1) if int(left) > 0 else None
 
 
 def _serve(hosts: list[str]) -> None:
@@ -59,7 +64,7 @@ def _serve(hosts: list[str]) -> None:
 
     from tests import franka_servers
 
-    request = Path(os.environ[REQUEST_ENV])
+    request = Request(os.environ[REQUEST_ENV])
     start = FrankaRobotServer.start_motion
     state = FrankaRobotServer.robot_state
 
@@ -74,9 +79,7 @@ def _serve(hosts: list[str]) -> None:
         spoiled = planned_from.get(self._FrankaRobotServer__control_mode)
         if spoiled is None:
             return
-        left = int(request.read_text())
-        if left > 0:
-            request.write_text(str(left - 1))
+        if int(request.update(_one_taken)) > 0:
             self.spoiled_states = SPOILED_STATES
             self.spoiled_field = spoiled
 

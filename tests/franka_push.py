@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from tests.franka_servers import RequestSim
+from tests.franka_servers import Request, RequestSim
 
 #: The environment variable naming the file the test writes its request to.
 REQUEST_ENV = "DRESSCAPTURE_TEST_PUSH"
@@ -32,11 +32,11 @@ class PushSim(RequestSim):
     def push(self, arm: int, joint: int, torque: float, cycles: int) -> None:
         """Add ``torque`` N m to joint ``joint`` (0-based) of arm ``arm`` (its index among the
         hosts) for its next ``cycles`` torque commands."""
-        self.request.write_text(f"{arm} {joint} {torque} {cycles}")
+        self.request.write(f"{arm} {joint} {torque} {cycles}")
 
     def pushing(self) -> bool:
         """Whether a requested push has not ended yet."""
-        return bool(self.request.read_text().strip())
+        return bool(self.request.read().strip())
 
 
 def _serve(hosts: list[str]) -> None:
@@ -44,7 +44,7 @@ def _serve(hosts: list[str]) -> None:
 
     from tests import franka_servers
 
-    request = Path(os.environ[REQUEST_ENV])
+    request = Request(os.environ[REQUEST_ENV])
     attach = MujocoRobot._attach_to_scene
     control = MujocoRobot._torque_control
 
@@ -56,7 +56,7 @@ def _serve(hosts: list[str]) -> None:
     def controlling(self, torques):  # type: ignore[no-untyped-def]
         control(self, torques)
         if self.push_left == 0:
-            text = request.read_text().split()
+            text = request.read().split()
             if not text or int(text[0]) != self.push_index:
                 return
             _, joint, torque, cycles = text
@@ -65,7 +65,7 @@ def _serve(hosts: list[str]) -> None:
         self._data.qfrc_applied[self._dof_addrs[self.push_joint]] += self.push_torque
         self.push_left -= 1
         if self.push_left == 0:
-            request.write_text("")
+            request.write("")
 
     MujocoRobot._attach_to_scene = attaching  # type: ignore[method-assign]
     MujocoRobot._torque_control = controlling  # type: ignore[method-assign]

@@ -14,6 +14,7 @@ version", as a robot running an older or newer system version does.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import math
 import os
 import signal
@@ -24,7 +25,9 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
@@ -125,21 +128,60 @@ class SimProcess:
             self.start()
 
 
+class Request:
+    """A short text the test process and a server process share in a file, read and changed
+    only under an exclusive ``flock``.
+
+    ``Path.write_text`` truncates the file before it writes: the other process, reading in
+    between, would see an empty request, and a read-change-write in one process could undo a
+    write of the other that came between its read and its write.
+    """
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+
+    @contextlib.contextmanager
+    def _locked(self) -> Iterator[IO[str]]:
+        with self.path.open("r+") as file:
+            fcntl.flock(file, fcntl.LOCK_EX)  # released when the file closes
+            yield file
+
+    def read(self) -> str:
+        with self._locked() as file:
+            return file.read()
+
+    def update(self, change: Callable[[str], str | None]) -> str:
+        """Replace the text with ``change(text)`` (unless that is None) in one locked step;
+        the text before."""
+        with self._locked() as file:
+            text = file.read()
+            new = change(text)
+            if new is not None:
+                file.seek(0)
+                file.truncate()
+                file.write(new)
+            return text
+
+    def write(self, text: str) -> None:
+        self.update(lambda _: text)
+
+
 class RequestSim(SimProcess):
-    """:class:`SimProcess` whose server script (:attr:`script`) reads requests from a file the
-    test writes: its path in the environment variable :attr:`request_env`, the file starting
-    as ``initial``."""
+    """:class:`SimProcess` whose server script (:attr:`script`) reads requests the test writes
+    (a :class:`Request`): the file's path in the environment variable :attr:`request_env`, the
+    text starting as ``initial``."""
 
     request_env = ""
     initial = ""
 
     def __init__(self, *args, **kwargs) -> None:  # type: ignore[no-untyped-def]
         super().__init__(*args, **kwargs)
-        self.request = Path(f"{self._log}.{self.request_env.lower()}")
-        self.request.write_text(self.initial)
+        path = Path(f"{self._log}.{self.request_env.lower()}")
+        path.write_text(self.initial)  # before any server process reads it
+        self.request = Request(path)
 
     def _start(self) -> None:
-        os.environ[self.request_env] = str(self.request)
+        os.environ[self.request_env] = str(self.request.path)
         try:
             super()._start()
         finally:
