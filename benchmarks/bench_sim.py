@@ -28,14 +28,15 @@ from dresscapture.sim.trial import grasp_garment
 from dresscapture.sim.twin import Twin
 
 
-def _grasped_twin(config: SimConfig) -> Twin:
+def grasped_twin(config: SimConfig, arms: tuple[int, ...] = (0, 1)) -> Twin:
+    """A twin core whose ``arms`` went to their grasp points and grasped the garment."""
     twin = Twin(build_scene(config.scene_config()))
     points = twin.cloth_points()[list(twin.scene.grasp_points)]
-    for arm in range(2):
+    for arm in arms:
         twin.set_target(arm, points[arm])
     for _ in range(int(1.5 / TIMESTEP)):
         twin.step()
-    for arm in range(2):
+    for arm in arms:
         twin.gripper(arm, Gripper.GRASP)
     for _ in range(int(0.3 / TIMESTEP)):
         twin.step()
@@ -71,7 +72,7 @@ def twin_core_rtf(
     controllers, the rest of the twin's step (the measured state, the fall-off check, the grasp
     hand-over) and the expert.
     """
-    twin = _grasped_twin(config)
+    twin = grasped_twin(config)
     if not contacts:
         twin.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     expert = DressingExpert(config.subject.keypoints(), ExpertStyle())
@@ -116,7 +117,7 @@ def backend_rtf(config: SimConfig) -> float:
 
 def render_rates(config: SimConfig, frames: int = 30) -> tuple[float, float]:
     """(render-only fps, fps of 1/30 s of physics + one render per frame)."""
-    twin = _grasped_twin(config)
+    twin = grasped_twin(config)
     per_frame = round(1 / 30 / TIMESTEP)
     with Renderer(twin.model, width=640, height=480) as renderer:
         renderer.render(twin.snapshot())  # warm up the GL context
