@@ -190,7 +190,6 @@ class ImpedancePair:
     whenever every arm is under the impedance."""
 
     def __init__(self, controllers: list[CartesianImpedance]) -> None:
-        self._controllers = controllers
         n = len(controllers)
         gains = [c.gains for c in controllers]
 
