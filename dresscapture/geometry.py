@@ -27,6 +27,9 @@ from dresscapture.errors import GeometryError
 
 FloatArray = NDArray[np.float64]
 
+#: The person's arm keypoints, in the order the functions here take them.
+KEYPOINT_NAMES = ("wrist", "elbow", "shoulder")
+
 #: Shortest accepted forearm or upper-arm length between keypoints, metres. Two keypoints closer
 #: than this were almost certainly captured twice at the same place.
 MIN_SEGMENT_LENGTH = 0.02
@@ -244,3 +247,20 @@ class DressingFrame:
         )
         world = local @ self.rotation.T + self.origin
         return world[0] if single else world
+
+
+def closest_on_segments(
+    points: FloatArray, start: FloatArray, step: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Each point's closest point on each segment ``start`` to ``start + step``.
+
+    ``points`` is (..., K, D), ``start`` and ``step`` (..., S, D) with the same leading axes
+    (D = 3 for positions, 7 for joint positions).
+    Returns the position along each segment (..., K, S) in [0, 1], the closest points
+    (..., K, S, D) and their distances (..., K, S).
+    """
+    length2 = np.maximum(np.einsum("...si,...si->...s", step, step), 1e-18)  # (..., S)
+    rel = points[..., :, None, :] - start[..., None, :, :]  # (..., K, S, D)
+    u = np.clip(np.einsum("...ksi,...si->...ks", rel, step) / length2[..., None, :], 0.0, 1.0)
+    closest = start[..., None, :, :] + u[..., None] * step[..., None, :, :]
+    return u, closest, np.linalg.norm(points[..., :, None, :] - closest, axis=-1)

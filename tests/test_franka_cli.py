@@ -10,9 +10,9 @@ import pytest
 
 from dresscapture.calibration import load_calibration
 from dresscapture.cli import build_parser, main
-from dresscapture.cli.replay import KEYPOINTS
 from dresscapture.cli.robot import _calibrate, _keypoints, _validate, open_pair
 from dresscapture.errors import BackendError, GeometryError
+from dresscapture.geometry import KEYPOINT_NAMES
 from dresscapture.policy import BimanualPolicy
 from dresscapture.replay.runner import robot_time_limit
 from dresscapture.robots.base import Mode
@@ -111,7 +111,7 @@ def test_robot_file_check_calibrate_recover_and_replay(sim_pair, tmp_path, capsy
     )
     assert _keypoints(args, wait=touch_keypoint) == 0
     touched = json.loads(out.read_text())
-    for name in KEYPOINTS:
+    for name in KEYPOINT_NAMES:
         assert np.linalg.norm(np.array(touched[name]) - targets[name]) < 0.003
     # Touching the same place three times is refused, and nothing is written.
     again = tmp_path / "again.json"
@@ -125,7 +125,7 @@ def test_robot_file_check_calibrate_recover_and_replay(sim_pair, tmp_path, capsy
     policy_file = policy.save(tmp_path / "synthetic.policy")
     keypoints = {
         name: (to_calibrated[:3, :3] @ point + to_calibrated[:3, 3]).tolist()
-        for name, point in zip(KEYPOINTS, seated_arm(np.deg2rad(135.0)), strict=True)
+        for name, point in zip(KEYPOINT_NAMES, seated_arm(np.deg2rad(135.0)), strict=True)
     }
     keypoints_file = tmp_path / "keypoints.json"
     keypoints_file.write_text(json.dumps(keypoints))

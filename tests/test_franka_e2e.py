@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from dresscapture.errors import BackendError
+from dresscapture.geometry import closest_on_segments
 from dresscapture.kinematics import ArmKinematics
 from dresscapture.policy import BimanualPolicy
 from dresscapture.replay import EndReason, Replay, SafetyLimits, Workspace, plan_replay
 from dresscapture.replay.runner import robot_time_limit
-from dresscapture.replay.watch import closest_on_segments
 from dresscapture.robots.base import Gripper, Mode
 from dresscapture.robots.franka import FrankaArmConfig, FrankaBackend, FrankaConfig
 from dresscapture.scheduling import raise_scheduling, restore_scheduling, scheduling

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from dresscapture.cli import main
-from dresscapture.sim.evaluation import CONDITIONS, PAPER_MEANS, PAPER_STDS, PAPER_TABLE
 from dresscapture.sim.garment import GarmentSpec
+from dresscapture.sim.paper import CONDITIONS, PAPER_MEANS, PAPER_STDS, PAPER_TABLE
 from dresscapture.sim.physical import ARM_FORCE_LIMIT
 from dresscapture.sim.subject import SubjectArm
 

@@ -18,12 +18,11 @@ from numpy.typing import NDArray
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from dresscapture.errors import GeometryError
-from dresscapture.geometry import DressingFrame
+from dresscapture.geometry import KEYPOINT_NAMES, DressingFrame
 from ui import style
 from ui.tasks import describe_error
 
 FloatArray = NDArray[np.float64]
-KEYPOINTS = ("wrist", "elbow", "shoulder")
 PointSource = Callable[[str, int], FloatArray]
 """``capture(keypoint name, arm) -> world position (3,)``; raises GeometryError to refuse."""
 
@@ -74,7 +73,7 @@ class FrameDrawing(pg.PlotWidget):
         )
         self._add(arm)
         anchors = ((1.1, 0.5), (-0.15, 0.5), (1.1, 0.5))
-        for name, (x, y), anchor in zip(KEYPOINTS, xy, anchors, strict=True):
+        for name, (x, y), anchor in zip(KEYPOINT_NAMES, xy, anchors, strict=True):
             self._add_text(name, x, y, anchor=anchor, bold=True)
         length = 0.6 * float(np.linalg.norm(xy[1]))  # x points at the elbow: stop short of it
         for axis, colour, label in (((1.0, 0.0), "#c62828", "x"), ((0.0, 1.0), "#2e7d32", "y")):
@@ -133,7 +132,7 @@ class KeypointWizard(QtWidgets.QGroupBox):
         self.undo_button.clicked.connect(self.undo)
         self.restart_button = QtWidgets.QPushButton("Start over")
         self.restart_button.clicked.connect(self.restart)
-        self.rows = {name: QtWidgets.QLabel("—") for name in KEYPOINTS}
+        self.rows = {name: QtWidgets.QLabel("—") for name in KEYPOINT_NAMES}
         self.psi_label = QtWidgets.QLabel("ψ —")
         self.psi_label.setObjectName("bigValue")
         self.message = QtWidgets.QLabel()
@@ -187,9 +186,9 @@ class KeypointWizard(QtWidgets.QGroupBox):
     @QtCore.Slot()
     def capture(self) -> None:
         """Capture the current keypoint from ``read_point``."""
-        if self._read_point is None or self.step >= len(KEYPOINTS):
+        if self._read_point is None or self.step >= len(KEYPOINT_NAMES):
             return
-        name = KEYPOINTS[self.step]
+        name = KEYPOINT_NAMES[self.step]
         try:
             point = np.asarray(self._read_point(name, self.arm), dtype=np.float64).reshape(3)
         except GeometryError as error:
@@ -200,8 +199,8 @@ class KeypointWizard(QtWidgets.QGroupBox):
             self._show_message(f"Could not read the end effector: {describe_error(error)}", True)
             return
         self._points.append(point)
-        if self.step < len(KEYPOINTS):
-            self._show_message(f"{KEYPOINTS[self.step - 1]} captured.", False)
+        if self.step < len(KEYPOINT_NAMES):
+            self._show_message(f"{KEYPOINT_NAMES[self.step - 1]} captured.", False)
             self._update()
         else:
             self._build()
@@ -225,7 +224,7 @@ class KeypointWizard(QtWidgets.QGroupBox):
         try:
             frame = DressingFrame.from_keypoints(*self._points)
         except GeometryError as error:
-            refused = KEYPOINTS[len(self._points) - 1]
+            refused = KEYPOINT_NAMES[len(self._points) - 1]
             self._points.pop()
             self._discard_frame()
             self._show_message(f"Refused the {refused}: {error}", True)
@@ -250,16 +249,16 @@ class KeypointWizard(QtWidgets.QGroupBox):
         self.message.setStyleSheet(f"color: {colour};")
 
     def _update(self) -> None:
-        for i, name in enumerate(KEYPOINTS):
+        for i, name in enumerate(KEYPOINT_NAMES):
             if i < len(self._points):
                 mm = np.round(1000.0 * self._points[i]) + 0.0  # + 0.0: no "-0"
                 text = f"({mm[0]:.0f}, {mm[1]:.0f}, {mm[2]:.0f}) mm"
             else:
                 text = "← next" if i == self.step else "—"
             self.rows[name].setText(text)
-        done = self.step >= len(KEYPOINTS)
+        done = self.step >= len(KEYPOINT_NAMES)
         self.capture_button.setText(
-            "All captured" if done else f"Capture {KEYPOINTS[self.step]} [K]"
+            "All captured" if done else f"Capture {KEYPOINT_NAMES[self.step]} [K]"
         )
         self.capture_button.setEnabled(not done and self._read_point is not None)
         self.undo_button.setEnabled(bool(self._points))

@@ -196,9 +196,7 @@ def record_twin_demonstration(
     begin(Phase.MEASURE)
     keypoints = recorder.keypoints
     assert keypoints is not None  # touched above, or given and checked
-    measured = outcome(
-        robot, Keypoints(*(getattr(keypoints, n).position for n in ("wrist", "elbow", "shoulder")))
-    )
+    measured = outcome(robot, Keypoints(*(getattr(keypoints, n).position for n in KEYPOINT_NAMES)))
     recorder.mark(
         EventKind.NOTE,
         "twin measured the dressing effectiveness",

@@ -69,12 +69,8 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from dresscapture.errors import DresscaptureError
-    from dresscapture.sim.evaluation import (
-        PAPER_DEMO_PSI_DEG,
-        format_table,
-        run_evaluation,
-        write_outputs,
-    )
+    from dresscapture.sim.evaluation import format_table, run_evaluation, write_outputs
+    from dresscapture.sim.paper import PAPER_DEMO_PSI_DEG
     from dresscapture.sim.physical import ARM_FORCE_LIMIT
 
     demos: tuple[float, ...] = PAPER_DEMO_PSI_DEG

@@ -33,9 +33,9 @@ from tqdm import tqdm
 
 from dresscapture.capture import Recorder, RecordingResult, prepare_recording_process
 from dresscapture.capture.stillness import NotSettledError
-from dresscapture.cli.replay import KEYPOINTS
 from dresscapture.cli.robot import add_robot_file_argument, arm_number
 from dresscapture.errors import BackendError, GeometryError, SessionError
+from dresscapture.geometry import KEYPOINT_NAMES
 from dresscapture.robots.base import Backend, Mode, arm_label, grasp_garment
 from dresscapture.session.live import CaptureState, LiveUpdate
 from dresscapture.session.live_server import DEFAULT_PORT, LiveServer
@@ -201,7 +201,7 @@ def _real(
 
     def procedure(recorder: Recorder) -> str:
         deadline = None if args.duration is None else time.monotonic() + args.duration
-        pending = list(KEYPOINTS)
+        pending = list(KEYPOINT_NAMES)
         while pending and not recorder.ended:
             keypoint = pending[0]
             text = f"hold the tool tip of {arm_name} on the person's {keypoint}"
@@ -214,7 +214,7 @@ def _real(
                 continue
             except GeometryError as error:  # wrist, elbow and shoulder do not make a frame
                 tqdm.write(f"  {error}: touch all three again", file=sys.stdout)
-                pending = list(KEYPOINTS)
+                pending = list(KEYPOINT_NAMES)
                 continue
             except SessionError:
                 if recorder.ended:  # a fault ended it: the recording's end says which

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from dresscapture.cli.robot import add_robot_file_argument, open_pair
 from dresscapture.errors import DresscaptureError
-from dresscapture.geometry import elbow_angle
+from dresscapture.geometry import KEYPOINT_NAMES, elbow_angle
 from dresscapture.replay import (
     DEFAULT_SPEED_CAP,
     HARD_MAX_SPEED,
@@ -54,14 +54,12 @@ if TYPE_CHECKING:
     from dresscapture.robots.sim import SimBackend
     from dresscapture.sim.trial import Keypoints
 
-KEYPOINTS = ("wrist", "elbow", "shoulder")
-
 
 def read_keypoints(path: Path) -> tuple[NDArray[np.float64], ...]:
     """``(wrist, elbow, shoulder)`` from a JSON file ``{"wrist": [x, y, z], ...}`` (world, m)."""
     try:
         document = json.loads(Path(path).read_text())
-        points = tuple(np.asarray(document[name], dtype=np.float64) for name in KEYPOINTS)
+        points = tuple(np.asarray(document[name], dtype=np.float64) for name in KEYPOINT_NAMES)
     except FileNotFoundError as error:
         raise DresscaptureError(f"no keypoints file at {path}") from error
     except (OSError, ValueError, KeyError, TypeError) as error:
@@ -69,7 +67,7 @@ def read_keypoints(path: Path) -> tuple[NDArray[np.float64], ...]:
             f"keypoints file {path} must hold {{'wrist': [x, y, z], 'elbow': ..., "
             f"'shoulder': ...}} in metres: {error}"
         ) from error
-    for name, point in zip(KEYPOINTS, points, strict=True):
+    for name, point in zip(KEYPOINT_NAMES, points, strict=True):
         if point.shape != (3,) or not np.all(np.isfinite(point)):
             raise DresscaptureError(f"keypoint {name!r} in {path} must be three finite numbers")
     return points

@@ -166,8 +166,7 @@ def arm_number(text: str) -> int:
 
 def _keypoints(args: argparse.Namespace, wait: Callable[[Backend, str], None] | None = None) -> int:
     """Touch wrist, elbow and shoulder with one arm; ``wait(backend, name)`` replaces Enter."""
-    from dresscapture.cli.replay import KEYPOINTS
-    from dresscapture.geometry import DressingFrame, elbow_angle
+    from dresscapture.geometry import KEYPOINT_NAMES, DressingFrame, elbow_angle
 
     backend, robot_file = open_pair(args)
     name_of = robot_file.config.arms[args.arm].name
@@ -178,13 +177,13 @@ def _keypoints(args: argparse.Namespace, wait: Callable[[Backend, str], None] | 
 
     with backend:
         backend.set_mode(Mode.GUIDING)
-        for keypoint in KEYPOINTS:
+        for keypoint in KEYPOINT_NAMES:
             (wait or ask)(backend, keypoint)
             world, _ = touch(backend, args.arm, robot_file.tool_offset)
             points[keypoint] = world.tolist()
             print(f"  {keypoint}: {np.round(world, 4).tolist()} m (world)")
         backend.set_mode(Mode.HOLD)
-    wrist, elbow, shoulder = (np.array(points[k]) for k in KEYPOINTS)
+    wrist, elbow, shoulder = (np.array(points[k]) for k in KEYPOINT_NAMES)
     DressingFrame.from_keypoints(wrist, elbow, shoulder)  # refuses degenerate keypoints
     args.out.write_text(json.dumps(points, indent=2) + "\n")
     angle = np.rad2deg(elbow_angle(wrist, elbow, shoulder))

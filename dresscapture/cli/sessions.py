@@ -22,6 +22,7 @@ import sys
 from typing import Any
 
 from dresscapture.errors import SessionError
+from dresscapture.geometry import KEYPOINT_NAMES
 from dresscapture.session.annotations import OUTCOMES, load_annotation
 from dresscapture.session.export import export_session
 from dresscapture.session.index import SessionEntry, entry_as_dict
@@ -241,7 +242,7 @@ def _show(args: argparse.Namespace) -> int:
         ),
     ]
     if summary.keypoints is not None:
-        for name in ("wrist", "elbow", "shoulder"):
+        for name in KEYPOINT_NAMES:
             kp = getattr(summary.keypoints, name)
             lines.append((name, f"{kp.position.round(4).tolist()} m ({kp.method})"))
     if summary.stats is not None:

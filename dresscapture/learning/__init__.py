@@ -7,8 +7,9 @@
 The bimanual policy built from these lives in :mod:`dresscapture.policy`.
 """
 
-from dresscapture.learning.fitting import TrainingCancelled, fit_gmm
+from dresscapture.learning.fitting import TrainingCancelled
 from dresscapture.learning.gmr import GMR
 from dresscapture.learning.mixture import Mixture
+from dresscapture.learning.sweep import fit_gmm
 
 __all__ = ["GMR", "Mixture", "TrainingCancelled", "fit_gmm"]

@@ -216,3 +216,52 @@ def sweep_gmms(
     if progress is not None:
         progress("BIC sweeps done", 1.0)
     return out
+
+
+def fit_gmm(
+    data: ArrayLike,
+    k_range: Iterable[int] = range(1, 13),
+    seed: int = 0,
+    *,
+    min_std: Sequence[float | None] | None = None,
+    patience: int | None = DEFAULT_PATIENCE,
+    progress: ProgressCallback | None = None,
+    cancel: threading.Event | None = None,
+) -> tuple[Mixture, dict[int, float]]:
+    """Fit GMMs for each K in ``k_range`` and return the one with the lowest BIC.
+
+    Parameters
+    ----------
+    data : array-like, shape (N, D)
+        Samples, any units; must be finite and no column constant.
+    k_range : iterable of int
+        Candidate numbers of components, tried in increasing order.
+    seed : int
+        ``random_state`` of every fit; identical data and seed give identical results.
+    min_std : sequence of float or None, length D, optional
+        Per-column floor on the components' standard deviations (see the module docstring).
+    patience : int or None
+        Stop after this many consecutive K without a BIC improvement; ``None`` tries every K.
+    progress : callable ``(message, fraction)``, optional
+        Called after each K with the fraction of ``k_range`` done.
+    cancel : threading.Event, optional
+        Checked before each K; when set, :class:`TrainingCancelled` is raised.
+
+    Returns
+    -------
+    mixture : Mixture
+        The BIC-best model, in the units of ``data``.
+    bic : dict[int, float]
+        BIC of every K tried (in the units of ``data``), in increasing K.
+    """
+    result = sweep_gmms(
+        {"gmm": data},
+        k_range,
+        seed,
+        min_std={"gmm": min_std},
+        patience=patience,
+        workers=1,
+        progress=progress,
+        cancel=cancel,
+    )["gmm"]
+    return result.mixture, result.bic

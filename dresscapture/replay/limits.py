@@ -17,11 +17,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dresscapture.errors import SafetyError
+from dresscapture.robots.base import HARD_MAX_SPEED
 
 FloatArray = NDArray[np.float64]
 
-#: The highest Cartesian end-effector speed any replay may be configured to, m/s.
-HARD_MAX_SPEED = 0.25
 #: The default Cartesian end-effector speed cap, m/s.
 DEFAULT_SPEED_CAP = 0.1
 

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dresscapture.geometry import closest_on_segments
 from dresscapture.replay.planning import ReplayPlan
 from dresscapture.robots.base import RobotState, arm_label
 
@@ -41,23 +42,6 @@ class EndReason(enum.Enum):
     ERROR = "error"
     """The robot reported an error or the connection was lost."""
     TIMEOUT = "timeout"
-
-
-def closest_on_segments(
-    points: FloatArray, start: FloatArray, step: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Each point's closest point on each segment ``start`` to ``start + step``.
-
-    ``points`` is (..., K, D), ``start`` and ``step`` (..., S, D) with the same leading axes
-    (D = 3 for positions, 7 for joint positions).
-    Returns the position along each segment (..., K, S) in [0, 1], the closest points
-    (..., K, S, D) and their distances (..., K, S).
-    """
-    length2 = np.maximum(np.einsum("...si,...si->...s", step, step), 1e-18)  # (..., S)
-    rel = points[..., :, None, :] - start[..., None, :, :]  # (..., K, S, D)
-    u = np.clip(np.einsum("...ksi,...si->...ks", rel, step) / length2[..., None, :], 0.0, 1.0)
-    closest = start[..., None, :, :] + u[..., None] * step[..., None, :, :]
-    return u, closest, np.linalg.norm(points[..., :, None, :] - closest, axis=-1)
 
 
 class Watch:

@@ -48,6 +48,9 @@ _log = logging.getLogger(__name__)
 ARM_DOF = 7
 #: Number of arms of every backend.
 N_ARMS = 2
+#: The highest Cartesian end-effector speed any motion beside the person may be configured to,
+#: m/s: the replay's speed cap and the real arms' own cap are checked against it.
+HARD_MAX_SPEED = 0.25
 
 
 class Mode(enum.Enum):

@@ -17,11 +17,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dresscapture.errors import SessionError
-from dresscapture.geometry import DressingFrame
+from dresscapture.geometry import KEYPOINT_NAMES, DressingFrame
 
 FloatArray = NDArray[np.float64]
 
-KEYPOINT_NAMES = ("wrist", "elbow", "shoulder")
 KeypointMethod = Literal["end_effector", "scripted", "typed"]
 
 

@@ -25,14 +25,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dresscapture.errors import BackendError
+from dresscapture.geometry import KEYPOINT_NAMES
 from dresscapture.robots.base import Backend, Mode, RobotState
 
 FloatArray = NDArray[np.float64]
 
 #: Duration of the expert's speed-up and slow-down along the arm, s.
 _RAMP = 1.0
-#: The keypoints touched, in order.
-KEYPOINTS = ("wrist", "elbow", "shoulder")
 
 
 def _smoothstep(x: float) -> float:
@@ -105,7 +104,7 @@ class TouchKeypoints:
         self._moves = _Moves(speed)
         # Plan: hover over each point, go down, dwell, come back up.
         self._plan: list[tuple[str, FloatArray]] = []
-        for name, point in zip(KEYPOINTS, self._points, strict=True):
+        for name, point in zip(KEYPOINT_NAMES, self._points, strict=True):
             self._plan += [
                 ("hover", point + self._clear),
                 (name, point),
@@ -138,7 +137,7 @@ class TouchKeypoints:
 
     def keypoints(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The measured ``(wrist, elbow, shoulder)``; raises if a touch is missing."""
-        missing = [k for k in KEYPOINTS if k not in self.touched]
+        missing = [k for k in KEYPOINT_NAMES if k not in self.touched]
         if missing:
             raise BackendError(f"keypoints not touched yet: {', '.join(missing)}")
         return self.touched["wrist"], self.touched["elbow"], self.touched["shoulder"]

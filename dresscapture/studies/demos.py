@@ -19,7 +19,7 @@ import numpy as np
 
 from dresscapture.geometry import DressingFrame
 from dresscapture.learning.demonstration import Demonstration
-from dresscapture.sim.evaluation import PAPER_DEMO_PSI_DEG
+from dresscapture.sim.paper import PAPER_DEMO_PSI_DEG
 from dresscapture.sim.subject import SubjectArm
 from dresscapture.studies.tasks import Task, TaskResult, derive_seed
 

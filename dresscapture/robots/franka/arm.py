@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dresscapture.errors import BackendError
+from dresscapture.geometry import closest_on_segments
 from dresscapture.robots.base import ArmState
 from dresscapture.robots.franka import messages, motions
 from dresscapture.robots.franka.collision import CollisionBehavior
@@ -454,8 +455,6 @@ class FrankaArm:
             return False
         ms, joints, velocities = self.replay_waypoints
         here = self.latest.q if self.latest is not None else joints[0]
-        from dresscapture.replay.watch import closest_on_segments
-
         _, _, distance = closest_on_segments(here[None], joints[:-1], np.diff(joints, axis=0))
         segment = int(np.argmin(distance[0]))  # the arm is on its way to waypoint segment + 1
         rest = slice(segment + 1, None)

@@ -17,8 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dresscapture.errors import BackendError
-from dresscapture.replay.limits import HARD_MAX_SPEED
-from dresscapture.robots.base import N_ARMS
+from dresscapture.robots.base import HARD_MAX_SPEED, N_ARMS
 from dresscapture.robots.franka.collision import CollisionThresholds
 from dresscapture.robots.franka.end_effector import EndEffector
 
