@@ -38,8 +38,8 @@ from PySide6 import QtCore, QtWidgets
 
 from ui import style
 from ui.app import make_application
-from ui.live_plot import LivePlot
 from ui.main_window import freeze_long_lived
+from ui.widgets.live_plot import LivePlot
 
 N_SAMPLES = 5000
 RATE_HZ = 1000.0
@@ -184,7 +184,7 @@ def bench_recording(app: QtWidgets.QApplication, seconds: float) -> None:
     from dresscapture.session.records import Garment, TrialInfo
     from dresscapture.session.store import SessionStore
     from ui.backends import expert_procedure, prepare_demonstration, renderer_for
-    from ui.record_page import RecordPage
+    from ui.pages.record.record_page import RecordPage
 
     monitor = StallMonitor()
     page = RecordPage()
@@ -262,8 +262,8 @@ def _train_synthetic(held_out: bool, *, progress, cancel):  # type: ignore[no-un
 
 
 def bench_training(app: QtWidgets.QApplication, seconds: float) -> None:
-    from ui.training_panel import TrainingOutcome, TrainingPanel
-    from ui.training_process import TrainingProcess
+    from ui.pages.training.training_panel import TrainingOutcome, TrainingPanel
+    from ui.workers.training_process import TrainingProcess
 
     process = TrainingProcess()
     process.start()  # as the window does when it opens (MainWindow.start)

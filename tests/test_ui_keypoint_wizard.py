@@ -8,7 +8,7 @@ from PySide6 import QtCore
 
 from dresscapture.geometry import elbow_angle
 from ui import style
-from ui.keypoint_wizard import KeypointWizard
+from ui.pages.record.keypoint_wizard import KeypointWizard
 
 
 class Touches:

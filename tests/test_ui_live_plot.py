@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ui import style
-from ui.live_plot import LivePlot
+from ui.widgets.live_plot import LivePlot
 
 
 @pytest.fixture

@@ -11,7 +11,7 @@ from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
 from dresscapture.session.reader import read_session
 from dresscapture.session.store import SessionStore
 from ui import style
-from ui.record_page import RecordPage
+from ui.pages.record.record_page import RecordPage
 
 
 @pytest.fixture

@@ -16,8 +16,8 @@ from dresscapture.session.records import EndReason, Garment, TrialInfo
 from dresscapture.session.store import SessionStore
 from dresscapture.synthetic import synthetic_demonstrations
 from ui import style
-from ui.replay_panel import ReplayPanel
-from ui.replay_runner import ReplayRunner
+from ui.pages.replay.replay_panel import ReplayPanel
+from ui.workers.replay_runner import ReplayRunner
 
 DEMOS = synthetic_demonstrations((125.0, 135.0, 145.0), seed=2)
 

@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from ui.ring_buffer import RingBuffer
+from ui.widgets.ring_buffer import RingBuffer
 
 
 def test_keeps_the_newest_rows_in_order_across_wraps():

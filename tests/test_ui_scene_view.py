@@ -10,8 +10,8 @@ import pytest
 from PySide6 import QtCore
 
 from tests.ui_support import SmallSceneRenderer
-from ui.render_worker import MAX_RENDER_SIZE, RenderWorker, render_size
-from ui.scene_view import SceneView
+from ui.widgets.scene_view import SceneView
+from ui.workers.render_worker import MAX_RENDER_SIZE, RenderWorker, render_size
 
 
 def test_frames_arrive_from_a_worker_thread_and_the_mouse_orbits(qtbot):

@@ -17,7 +17,7 @@ from dresscapture.session.reader import read_session
 from dresscapture.session.records import Garment, TrialInfo
 from dresscapture.session.store import SessionStore
 from ui import style
-from ui.session_browser import SessionBrowser
+from ui.pages.sessions.session_browser import SessionBrowser
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from dresscapture.robots.base import ArmInfo, BackendInfo
-from ui.status_bar import BackendStatusBar
+from ui.widgets.status_bar import BackendStatusBar
 
 
 def _info():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 
 from dresscapture.errors import LearningError
-from ui.tasks import Task
+from ui.workers.tasks import Task
 
 
 def test_result_and_progress_arrive_in_the_gui_thread(qtbot):

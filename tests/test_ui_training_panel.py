@@ -12,8 +12,8 @@ from dresscapture.errors import LearningError
 from dresscapture.policy import BimanualPolicy
 from dresscapture.synthetic import synthetic_demonstrations
 from ui import style
-from ui.plot_data import mean_band_panels
-from ui.training_panel import TrainingOutcome, TrainingPanel
+from ui.pages.training.training_panel import TrainingOutcome, TrainingPanel
+from ui.widgets.plot_data import mean_band_panels
 
 DEMOS = synthetic_demonstrations((121.0, 130.0, 139.0, 148.0), seed=3)
 

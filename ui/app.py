@@ -18,7 +18,7 @@ from PySide6 import QtCore, QtWidgets
 from dresscapture.stopsignals import STOP_SIGNALS
 from ui import style
 from ui.main_window import AppConfig, MainWindow
-from ui.tasks import describe_error
+from ui.workers.tasks import describe_error
 
 _log = logging.getLogger(__name__)
 

@@ -20,8 +20,8 @@ from dresscapture.capture import Recorder
 from dresscapture.errors import BackendError
 from dresscapture.robots.base import Backend, Mode, grasp_garment
 from dresscapture.sim.render import OrbitCamera
-from ui.recording import Procedure
-from ui.render_worker import RendererFactory
+from ui.workers.recording import Procedure
+from ui.workers.render_worker import RendererFactory
 
 BackendKind = Literal["sim", "real", "synthetic"]
 #: Hears the step a scripted demonstration begins (a sentence, e.g. "dressing").

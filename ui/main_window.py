@@ -25,15 +25,15 @@ from dresscapture.session.live_server import DEFAULT_PORT, LiveServer, LiveServe
 from dresscapture.session.store import SessionStore
 from ui import backends, policy_files
 from ui.backends import BackendChoice
-from ui.error_banner import ErrorBanner
-from ui.record_page import RecordPage
-from ui.replay_panel import ReplayPanel
-from ui.replay_runner import Keypoints, ReplayRunner
-from ui.session_browser import SessionBrowser
-from ui.status_bar import BackendStatusBar
-from ui.tasks import Report, Task
-from ui.training_panel import TrainingOutcome, TrainingPanel
-from ui.training_process import TrainingProcess
+from ui.pages.record.record_page import RecordPage
+from ui.pages.replay.replay_panel import ReplayPanel
+from ui.pages.sessions.session_browser import SessionBrowser
+from ui.pages.training.training_panel import TrainingOutcome, TrainingPanel
+from ui.widgets.error_banner import ErrorBanner
+from ui.widgets.status_bar import BackendStatusBar
+from ui.workers.replay_runner import Keypoints, ReplayRunner
+from ui.workers.tasks import Report, Task
+from ui.workers.training_process import TrainingProcess
 
 _log = logging.getLogger(__name__)
 

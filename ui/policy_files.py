@@ -14,8 +14,8 @@ from pathlib import Path
 from dresscapture.policy import BimanualPolicy
 from dresscapture.session.policies import latest_policy, new_policy_path
 from dresscapture.session.store import SessionStore
-from ui.training_panel import TrainFunction, TrainingOutcome
-from ui.training_process import TrainingProcess, demonstrations_of, train_store
+from ui.pages.training.training_panel import TrainFunction, TrainingOutcome
+from ui.workers.training_process import TrainingProcess, demonstrations_of, train_store
 
 
 def load_active(store: SessionStore) -> TrainingOutcome | None:

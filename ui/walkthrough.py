@@ -29,8 +29,8 @@ from PySide6 import QtWidgets
 from dresscapture.capture.twin import Phase
 from ui.app import install_exception_hook, make_application
 from ui.backends import BackendChoice
-from ui.live_plot import COLUMNS
 from ui.main_window import AppConfig, MainWindow
+from ui.widgets.live_plot import COLUMNS
 
 _log = logging.getLogger(__name__)
 

@@ -19,8 +19,8 @@ from numpy.typing import NDArray
 from PySide6 import QtCore, QtWidgets
 
 from dresscapture.policy import BimanualPolicy, Demonstration
-from ui.band_plots import MeanBandPlots
-from ui.plot_data import (
+from ui.widgets.band_plots import MeanBandPlots
+from ui.widgets.plot_data import (
     DEG,
     GMM_TITLES,
     HEAT_MAPS,
@@ -29,8 +29,8 @@ from ui.plot_data import (
     heat_maps,
     mean_band_panels,
 )
-from ui.tasks import Report, Task
-from ui.training_plots import BicPlots, HeatMaps
+from ui.widgets.training_plots import BicPlots, HeatMaps
+from ui.workers.tasks import Report, Task
 
 FloatArray = NDArray[np.float64]
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from dresscapture.sim.render import OrbitCamera
-from ui.render_worker import PIXEL_BUDGET, RendererFactory, RenderWorker, render_size
+from ui.workers.render_worker import PIXEL_BUDGET, RendererFactory, RenderWorker, render_size
 
 
 class SceneView(QtWidgets.QWidget):

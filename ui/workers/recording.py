@@ -24,8 +24,8 @@ from dresscapture.session.live import CaptureState, CaptureStatus, LiveUpdate
 from dresscapture.session.live_server import LiveServer
 from dresscapture.session.records import EndReason, EventKind, TrialInfo
 from dresscapture.session.store import SessionStore
-from ui.ring_buffer import RingBuffer
-from ui.tasks import Report, Task, describe_error
+from ui.widgets.ring_buffer import RingBuffer
+from ui.workers.tasks import Report, Task, describe_error
 
 _log = logging.getLogger(__name__)
 

@@ -22,7 +22,7 @@ from PySide6 import QtCore
 
 from dresscapture.robots.base import Backend, Gripper, RobotState
 from ui.style import ARM_NAMES
-from ui.tasks import Report, Task
+from ui.workers.tasks import Report, Task
 
 FloatArray = NDArray[np.float64]
 

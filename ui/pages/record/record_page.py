@@ -20,14 +20,14 @@ from dresscapture.session.live import CaptureStatus
 from dresscapture.session.records import EndReason, EventKind, Garment, TrialInfo
 from dresscapture.session.store import SessionStore
 from ui import backends
-from ui import teleop as teleop_keys
-from ui.keypoint_wizard import KeypointWizard
-from ui.live_plot import LivePlot
-from ui.record_panel import GARMENTS, KEYS, RecordPanel
-from ui.recording import Procedure, RecordingLink
-from ui.scene_view import SceneView
-from ui.tasks import Report, Task, describe_error
-from ui.teleop import Grippers, Teleop
+from ui.pages.record import teleop as teleop_keys
+from ui.pages.record.keypoint_wizard import KeypointWizard
+from ui.pages.record.record_panel import GARMENTS, KEYS, RecordPanel
+from ui.pages.record.teleop import Grippers, Teleop
+from ui.widgets.live_plot import LivePlot
+from ui.widgets.scene_view import SceneView
+from ui.workers.recording import Procedure, RecordingLink
+from ui.workers.tasks import Report, Task, describe_error
 
 _TEXT_INPUTS = (QtWidgets.QLineEdit, QtWidgets.QPlainTextEdit, QtWidgets.QTextEdit,
                 QtWidgets.QAbstractSpinBox)  # fmt: skip

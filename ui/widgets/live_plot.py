@@ -14,8 +14,8 @@ import pyqtgraph as pg
 from numpy.typing import NDArray
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from ui.ring_buffer import RingBuffer
-from ui.spherical_plots import PANELS, add_panels, point_counts
+from ui.widgets.ring_buffer import RingBuffer
+from ui.widgets.spherical_plots import PANELS, add_panels, point_counts
 
 FloatArray = NDArray[np.float64]
 

@@ -20,7 +20,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 from dresscapture.errors import GeometryError
 from dresscapture.geometry import KEYPOINT_NAMES, DressingFrame
 from ui import style
-from ui.tasks import describe_error
+from ui.workers.tasks import describe_error
 
 FloatArray = NDArray[np.float64]
 PointSource = Callable[[str, int], FloatArray]

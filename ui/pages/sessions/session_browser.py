@@ -18,10 +18,10 @@ from dresscapture.session.index import SessionEntry
 from dresscapture.session.reader import Session, read_session
 from dresscapture.session.recover import RecoveryReport
 from dresscapture.session.store import Listing, SessionFilter, SessionStore
-from ui.annotation_form import RECOVERABLE, AnnotationForm
-from ui.session_curves import SessionCurves
-from ui.session_table import SessionTableModel
-from ui.tasks import Report, Task, Work, describe_error
+from ui.pages.sessions.annotation_form import RECOVERABLE, AnnotationForm
+from ui.pages.sessions.session_curves import SessionCurves
+from ui.pages.sessions.session_table import SessionTableModel
+from ui.workers.tasks import Report, Task, Work, describe_error
 
 
 class SessionBrowser(QtWidgets.QWidget):

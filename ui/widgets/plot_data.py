@@ -10,8 +10,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from dresscapture.policy import BimanualPolicy, Demonstration, GeneratedPath
-from ui.band_plots import CurvePanel, demo_series
-from ui.training_plots import BicSweep, HeatMap
+from ui.widgets.band_plots import CurvePanel, demo_series
+from ui.widgets.training_plots import BicSweep, HeatMap
 
 DEG = 180.0 / np.pi
 

@@ -17,7 +17,7 @@ from PySide6 import QtCore, QtWidgets
 from dresscapture.session.reader import Event, Session
 from dresscapture.session.records import EventKind
 from ui import style
-from ui.spherical_plots import PANELS, add_panels, point_counts
+from ui.widgets.spherical_plots import PANELS, add_panels, point_counts
 
 FloatArray = NDArray[np.float64]
 

@@ -14,12 +14,12 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from dresscapture.metrics import as_percent
-from ui.band_plots import MeanBandPlots
-from ui.plot_data import DEG, preview_panels
-from ui.replay_runner import ReplayPreview, ReplayRunner, ReplayTrial
-from ui.scene_view import SceneView
-from ui.session_table import EFFECTIVENESS_HELP
-from ui.tasks import Report, Task, describe_error
+from ui.pages.sessions.session_table import EFFECTIVENESS_HELP
+from ui.widgets.band_plots import MeanBandPlots
+from ui.widgets.plot_data import DEG, preview_panels
+from ui.widgets.scene_view import SceneView
+from ui.workers.replay_runner import ReplayPreview, ReplayRunner, ReplayTrial
+from ui.workers.tasks import Report, Task, describe_error
 
 
 class ReplayPanel(QtWidgets.QWidget):

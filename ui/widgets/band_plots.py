@@ -18,7 +18,7 @@ from PySide6 import QtCore, QtWidgets
 
 from dresscapture.policy import Demonstration
 from ui import style
-from ui.training_plots import fixed_layout
+from ui.widgets.training_plots import fixed_layout
 
 FloatArray = NDArray[np.float64]
 

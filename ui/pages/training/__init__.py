@@ -1,0 +1,1 @@
+"""The Training page: one-click retraining and what the models learned."""

@@ -1,0 +1,1 @@
+"""Widgets the pages share: plots, the scene view, banners and the status bar."""
