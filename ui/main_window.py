@@ -169,7 +169,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _warm_up_training(self) -> None:
         """Start the training process (and its fit workers) now, so the first retrain does
-        not wait for them (:meth:`ui.training_process.TrainingProcess.start`)."""
+        not wait for them (:meth:`ui.workers.training_process.TrainingProcess.start`)."""
         process = self.training_process
 
         def work(report: Report, cancel: threading.Event) -> None:

@@ -1,6 +1,6 @@
 """The twin's 3-D view: frames from a render thread, orbited with the mouse.
 
-:class:`SceneView` paints the newest frame of its :class:`~ui.render_worker.RenderWorker`
+:class:`SceneView` paints the newest frame of its :class:`~ui.workers.render_worker.RenderWorker`
 scaled to its size — rendered in the view's aspect ratio (the renderer is remade when the view's
 shape settles) — shows the achieved frame rate, and turns mouse drags and the wheel into an
 :class:`~dresscapture.sim.render.OrbitCamera` (the twin renderer's camera, degrees) the worker

@@ -1,5 +1,5 @@
 """Plots of a training run: BIC per K and r/θ heat maps (the GMR mean ±2σ is in
-:mod:`ui.band_plots`).
+:mod:`ui.widgets.band_plots`).
 
 Each widget takes plain arrays (what the policy and its training report hold) and draws them;
 none of them fits or evaluates anything itself. The plots are built once and then updated, so a

@@ -1,7 +1,7 @@
 """The record page: the twin's view, live φ/r/θ, the keypoint wizard and the record controls.
 
-It wires the widgets to a :class:`~ui.recording.RecordingLink` and handles the page's keys
-(record keys, K for a keypoint, teleoperation). What a backend needs before a demonstration
+It wires the widgets to a :class:`~ui.workers.recording.RecordingLink` and handles the page's
+keys (record keys, K for a keypoint, teleoperation). What a backend needs before a demonstration
 and which scripted expert drives it come from :mod:`ui.backends`, i.e. from the core.
 """
 

@@ -1,7 +1,7 @@
 """Record controls: trial settings, start / stop / discard / re-record with their keys, counters.
 
 The panel only collects the operator's choices and shows the recording's status; the record page
-(:mod:`ui.record_page`) acts on its signals.
+(:mod:`ui.pages.record.record_page`) acts on its signals.
 """
 
 from __future__ import annotations

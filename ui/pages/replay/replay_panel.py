@@ -1,9 +1,9 @@
 """The replay page: posture, preview of the generated bimanual path over the demonstrations,
 dual or single arm, run with a large Stop button (Space / Esc), and the measured effectiveness.
 
-The panel asks a :class:`~ui.replay_runner.ReplayRunner` (the core's generation, planning,
-execution and measurement) for a preview and a run; the run goes off the GUI thread, the Stop
-button reaches the arms at once through :meth:`ReplayRunner.stop`.
+The panel asks a :class:`~ui.workers.replay_runner.ReplayRunner` (the core's generation,
+planning, execution and measurement) for a preview and a run; the run goes off the GUI thread,
+the Stop button reaches the arms at once through :meth:`ReplayRunner.stop`.
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
 """One-click retraining: runs off the GUI thread with progress and cancel, then shows the result.
 
 The panel runs a training function (the same one ``dresscapture train`` calls) in a
-:class:`~ui.tasks.Task`; it never fits anything itself. When a policy arrives it draws the BIC
-sweep of each GMM with the chosen K, the GMR mean ±2σ over the demonstrations at a chosen elbow
-angle, and r / θ against (φ, ψ) as heat maps — all by querying the policy's own GMRs.
+:class:`~ui.workers.tasks.Task`; it never fits anything itself. When a policy arrives it draws
+the BIC sweep of each GMM with the chosen K, the GMR mean ±2σ over the demonstrations at a chosen
+elbow angle, and r / θ against (φ, ψ) as heat maps — all by querying the policy's own GMRs.
 """
 
 from __future__ import annotations
