@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dresscapture.capture.stillness import Stillness, StillnessTracker
 from dresscapture.errors import BackendError, DresscaptureError
 from dresscapture.robots.base import Backend, arm_label
+from dresscapture.stillness import Stillness, StillnessTracker
 
 FloatArray = NDArray[np.float64]
 
@@ -183,8 +183,8 @@ def touch(
     """The tool tip of ``arm`` once it holds still, averaged over the still stretch.
 
     Waits until the tool tip moved slower than ``stillness.speed`` for ``stillness.hold``
-    seconds of the backend's clock (:mod:`dresscapture.capture.stillness`) and raises
-    :class:`~dresscapture.capture.stillness.NotSettledError` if it does not within
+    seconds of the backend's clock (:mod:`dresscapture.stillness`) and raises
+    :class:`~dresscapture.stillness.NotSettledError` if it does not within
     ``stillness.timeout`` seconds of that clock.
 
     Returns ``(world, base)`` positions (3,), m: in the world frame and in the arm's base frame.

@@ -399,11 +399,11 @@ def wait_arms_at_rest(backend) -> None:
 def wait_still(backend, arm: int, *, target=None, tolerance: float = 0.001) -> np.ndarray:
     """Wait until ``arm``'s end effector is at rest (and within ``tolerance`` m of ``target``).
 
-    Rest as keypoint capture judges it (:class:`dresscapture.capture.stillness.Stillness`), on
+    Rest as keypoint capture judges it (:class:`dresscapture.stillness.Stillness`), on
     the robot clock, from the newest states only — no state is drained, so a recorder may be
     running. Returns the resting position; raises if that takes more than 10 s of robot time.
     """
-    from dresscapture.capture.stillness import Stillness, StillnessTracker
+    from dresscapture.stillness import Stillness, StillnessTracker
 
     tracker = StillnessTracker(Stillness())
 

@@ -19,7 +19,6 @@ from dresscapture.capture.config import CaptureConfig, RecordingResult
 from dresscapture.capture.driving import DrivenArms
 from dresscapture.capture.handoff import Handoff
 from dresscapture.capture.keypoints import KeypointStep
-from dresscapture.capture.stillness import Stillness, StillnessTracker
 from dresscapture.errors import BackendError, GeometryError, SessionError
 from dresscapture.robots.base import Backend, Driver, FloatArray, RobotState, TimedPath, arm_label
 from dresscapture.scheduling import raise_scheduling
@@ -31,6 +30,7 @@ from dresscapture.session.metadata import ClockOrigin
 from dresscapture.session.records import EndReason, EventKind, RecordingStats, TrialInfo
 from dresscapture.session.store import SessionStore
 from dresscapture.session.writer import DiskFullError, SessionWriter
+from dresscapture.stillness import Stillness, StillnessTracker
 
 _log = logging.getLogger(__name__)
 
@@ -244,11 +244,11 @@ class Recorder:
         stillness: Stillness | None = None,
     ) -> Keypoint:
         """Take keypoint ``name`` at ``arm``'s tool tip once it holds still (the operator
-        confirmed it): the mean over the still stretch (:mod:`~dresscapture.capture.stillness`).
+        confirmed it): the mean over the still stretch (:mod:`~dresscapture.stillness`).
         ``tool_offset`` (end-effector frame, m) defaults to the backend's
         (:attr:`Backend.tool_offset`: the real pair's robot file sets it).
 
-        Raises :class:`~dresscapture.capture.stillness.NotSettledError` (a
+        Raises :class:`~dresscapture.stillness.NotSettledError` (a
         :class:`GeometryError`) when the arm does not settle within ``stillness.timeout`` s of
         the backend's clock. Once wrist, elbow and shoulder are all captured the frame and ψ are
         computed and stored; degenerate keypoints raise :class:`GeometryError` (and are

@@ -32,7 +32,6 @@ import numpy as np
 from tqdm import tqdm
 
 from dresscapture.capture import Recorder, RecordingResult, prepare_recording_process
-from dresscapture.capture.stillness import NotSettledError
 from dresscapture.cli.robot import add_robot_file_argument, arm_number
 from dresscapture.errors import BackendError, GeometryError, SessionError
 from dresscapture.geometry import KEYPOINT_NAMES
@@ -48,6 +47,7 @@ from dresscapture.session.records import (
     TrialInfo,
 )
 from dresscapture.session.store import SessionStore, resolve_store
+from dresscapture.stillness import NotSettledError
 from dresscapture.stopsignals import describe_stop, held
 
 _log = logging.getLogger(__name__)

@@ -28,7 +28,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dresscapture.capture.stillness import Stillness
 from dresscapture.robots.base import arm_label
 from dresscapture.robots.franka.collision import CollisionBehavior
 from dresscapture.robots.franka.stop_law import cartesian_stop
@@ -38,6 +37,7 @@ from dresscapture.robots.franka.validation_records import (
     Quantity,
     failed_run,
 )
+from dresscapture.stillness import Stillness
 
 FloatArray = NDArray[np.float64]
 
@@ -80,7 +80,7 @@ _REST_HOLD = 0.1
 #: Drift of a released arm in guiding mode: at most as fast as a touched point may move and
 #: still be taken (the keypoints' and calibration's stillness test, 5 mm/s over 20 ms) ...
 MAX_DRIFT_SPEED = Stillness().speed
-_DRIFT_SPEED_SOURCE = "dresscapture.capture.stillness: a point is taken under 5 mm/s"
+_DRIFT_SPEED_SOURCE = "dresscapture.stillness: a point is taken under 5 mm/s"
 #: ... and at most this far over the window, m: the calibration refuses arms that disagree by
 #: more than 5 mm (``calibration.MAX_RESIDUAL``), the scale at which dresscapture counts a
 #: position as wrong. A choice.
