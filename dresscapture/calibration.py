@@ -6,7 +6,8 @@ world frame is defined by the points as arm 0 measured them — origin at point 
 point 2, z normal to the three points and pointing up (along arm 0's base z) — and each arm's
 base pose ``T_world_base`` is the rigid transform (Kabsch, via SciPy) carrying its measured
 points onto the world points. Both arms must agree on the distances between the points; the
-file records how well they did.
+file records how well they did. Touching the points with the arms is
+:func:`dresscapture.capture.touch.capture_points`.
 
 The file is JSON with a format version, written atomically::
 
@@ -20,17 +21,14 @@ import datetime
 import json
 import os
 import tempfile
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dresscapture.errors import BackendError, DresscaptureError
-from dresscapture.robots.base import Backend, arm_label
-from dresscapture.stillness import Stillness, StillnessTracker
+from dresscapture.errors import DresscaptureError
 
 FloatArray = NDArray[np.float64]
 
@@ -42,8 +40,6 @@ MIN_SPACING = 0.05
 MIN_HEIGHT = 0.03
 #: Largest accepted disagreement between the arms about the points, m.
 MAX_RESIDUAL = 0.005
-#: A touch gives up when no state arrived for this long (wall clock), s: the robot is gone.
-NO_STATE_TIMEOUT = 2.0
 
 
 class CalibrationError(DresscaptureError, ValueError):
@@ -172,65 +168,6 @@ def three_point_calibration(
         world_points=world,
         created=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
     )
-
-
-def touch(
-    backend: Backend,
-    arm: int,
-    tool_offset: ArrayLike = (0.0, 0.0, 0.0),
-    stillness: Stillness | None = None,
-) -> tuple[FloatArray, FloatArray]:
-    """The tool tip of ``arm`` once it holds still, averaged over the still stretch.
-
-    Waits until the tool tip moved slower than ``stillness.speed`` for ``stillness.hold``
-    seconds of the backend's clock (:mod:`dresscapture.stillness`) and raises
-    :class:`~dresscapture.stillness.NotSettledError` if it does not within
-    ``stillness.timeout`` seconds of that clock.
-
-    Returns ``(world, base)`` positions (3,), m: in the world frame and in the arm's base frame.
-    """
-    tracker = StillnessTracker(stillness or Stillness())
-    backend.drain(timeout=0.0)
-    last_new = time.monotonic()
-    while True:
-        states = backend.drain(timeout=0.05)
-        now = time.monotonic()
-        if states:
-            last_new = now
-        elif now - last_new > NO_STATE_TIMEOUT:
-            raise BackendError(
-                f"no state from the robot for {NO_STATE_TIMEOUT:.0f} s while touching with "
-                f"{arm_label(arm)}; check the connection (`dresscapture robot check`)"
-            )
-        for state in states:
-            tracker.add(state.time, tool_point(state.arms[arm].ee_pose, tool_offset))
-        if tracker.settled():
-            break
-        if tracker.timed_out:
-            raise tracker.refusal(arm_label(arm))
-    world = tracker.point()
-    base_inv = np.linalg.inv(backend.info.arms[arm].base_pose)
-    return world, base_inv[:3, :3] @ world + base_inv[:3, 3]
-
-
-def capture_points(
-    backend: Backend,
-    tool_offset: ArrayLike,
-    wait: Callable[[int, int], None],
-    n_points: int = 3,
-) -> list[FloatArray]:
-    """Touch ``n_points`` points with every arm; per arm the points (n, 3) in its base frame.
-
-    ``wait(point, arm)`` returns once the operator holds arm ``arm``'s tool tip on point
-    ``point`` (the CLI asks for Enter; the app for a click).
-    """
-    n_arms = len(backend.info.arms)
-    touched: list[list[FloatArray]] = [[] for _ in range(n_arms)]
-    for point in range(n_points):
-        for arm in range(n_arms):
-            wait(point, arm)
-            touched[arm].append(touch(backend, arm, tool_offset)[1])
-    return [np.stack(points) for points in touched]
 
 
 def save_calibration(path: str | os.PathLike[str], calibration: Calibration) -> None:

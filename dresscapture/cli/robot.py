@@ -23,12 +23,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dresscapture.calibration import (
-    capture_points,
-    save_calibration,
-    three_point_calibration,
-    touch,
-)
+from dresscapture.calibration import save_calibration, three_point_calibration
+from dresscapture.capture.touch import capture_points, touch
 from dresscapture.errors import BackendError
 from dresscapture.robots.base import Backend, Mode, arm_label
 
