@@ -15,10 +15,12 @@ from typing import Self
 import numpy as np
 from numpy.typing import ArrayLike
 
+from dresscapture.calibration import tool_point
 from dresscapture.capture.config import CaptureConfig, RecordingResult
 from dresscapture.capture.driving import DrivenArms
 from dresscapture.capture.handoff import Handoff
 from dresscapture.capture.keypoints import KeypointStep
+from dresscapture.capture.touch import NO_STATE_TIMEOUT
 from dresscapture.errors import BackendError, GeometryError, SessionError
 from dresscapture.robots.base import Backend, Driver, FloatArray, RobotState, TimedPath, arm_label
 from dresscapture.scheduling import raise_scheduling
@@ -36,8 +38,6 @@ _log = logging.getLogger(__name__)
 
 #: States kept for keypoint capture's stillness test (2 s at 1 kHz: more than one hold).
 _RECENT = 2000
-#: A keypoint capture gives up when no state arrived for this long (wall clock), s.
-_NO_STATE_TIMEOUT = 2.0
 
 
 def _next_tick(tick: float, interval: float, now: float) -> float:
@@ -297,8 +297,7 @@ class Recorder:
         while True:
             for state in recent:
                 if state.time > newest:
-                    pose = state.arms[arm].ee_pose
-                    tracker.add(state.time, pose[:3, :3] @ offset + pose[:3, 3])
+                    tracker.add(state.time, tool_point(state.arms[arm].ee_pose, offset))
                     newest = state.time
             if tracker.settled():
                 return tracker.point(), newest
@@ -312,9 +311,9 @@ class Recorder:
                 recent = [s for s in self._recent if s.time > newest]
             if recent:
                 last_new = now
-            elif now - last_new > _NO_STATE_TIMEOUT:
+            elif now - last_new > NO_STATE_TIMEOUT:
                 raise SessionError(
-                    f"no robot state for {_NO_STATE_TIMEOUT:.0f} s while taking a keypoint; "
+                    f"no robot state for {NO_STATE_TIMEOUT:.0f} s while taking a keypoint; "
                     "check the robot connection"
                 )
 

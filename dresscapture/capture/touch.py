@@ -12,16 +12,15 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from dresscapture.calibration import tool_point
 from dresscapture.errors import BackendError
-from dresscapture.robots.base import Backend, arm_label
+from dresscapture.robots.base import Backend, FloatArray, arm_label
 from dresscapture.stillness import Stillness, StillnessTracker
 
-FloatArray = NDArray[np.float64]
-
-#: A touch gives up when no state arrived for this long (wall clock), s: the robot is gone.
+#: A touch, and a keypoint capture (:meth:`dresscapture.capture.Recorder.capture_keypoint`),
+#: gives up when no state arrived for this long (wall clock), s: the robot is gone.
 NO_STATE_TIMEOUT = 2.0
 
 
