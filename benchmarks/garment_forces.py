@@ -40,24 +40,27 @@ PRINT_PERIOD = 0.5
 SETTLE = 0.5
 
 
-def hoop_tensions(twin: Twin, spec: GarmentSpec) -> np.ndarray:
-    """Tension of each armscye hoop edge, N (the springs act in tension only)."""
+def spring_tensions(twin: Twin, springs: np.ndarray | slice) -> np.ndarray:
+    """Tension of the garment's springs ``springs`` (indices from its first spring), N: they act
+    in tension only. The armscye's hoop edges come first, then the other rings' hoops, then
+    the links between rings, the armscye's first."""
     model, data = twin.model, twin.data
     first = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, "garment_spring0")
-    edges = slice(first, first + spec.ring_points)  # the armscye's hoops come first
-    stretch = data.ten_length[edges] - model.tendon_lengthspring[edges, 1]
-    return np.asarray(model.tendon_stiffness[edges] * np.maximum(stretch, 0.0))
+    ids = np.arange(model.ntendon)[first:][springs]
+    stretch = data.ten_length[ids] - model.tendon_lengthspring[ids, 1]
+    return np.asarray(model.tendon_stiffness[ids] * np.maximum(stretch, 0.0))
+
+
+def hoop_tensions(twin: Twin, spec: GarmentSpec) -> np.ndarray:
+    """Tension of each armscye hoop edge, N."""
+    return spring_tensions(twin, slice(0, spec.ring_points))
 
 
 def side_links(twin: Twin, spec: GarmentSpec, side: np.ndarray, axis: np.ndarray) -> float:
     """The pull along ``axis`` of the springs joining the armscye points ``side`` to the next
     ring (the sleeve or the vest's body), N (negative: holding them back from the shoulder)."""
-    model, data = twin.model, twin.data
     n = spec.ring_points
-    first = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, "garment_spring0")
-    links = first + spec.rings * n + side  # the links follow every hoop, armscye's first
-    stretch = data.ten_length[links] - model.tendon_lengthspring[links, 1]
-    tension = model.tendon_stiffness[links] * np.maximum(stretch, 0.0)
+    tension = spring_tensions(twin, spec.rings * n + side)
     points = twin.cloth_points()
     towards = points[side + n] - points[side]
     towards /= np.linalg.norm(towards, axis=1, keepdims=True)
