@@ -5,20 +5,21 @@ dresser, through the real :class:`~dresscapture.capture.Recorder` — once with 
 Rust writer (the default) and once with the ``mcap`` package's Python writer and protobuf's
 message classes (the previous writer's hot path, now with message indexes too) — optionally a
 third time with a Foxglove client subscribed to the live view (``--live``). For each it prints
-the dropped cycles, the largest gap and the writer thread's CPU as a share of one core (budget
-5 %).
+the dropped cycles, the largest gap and the CPU writing the file took as a share of one core
+(budget 5 %): the writer thread's, and the capture thread's appends to the state journal
+(:mod:`dresscapture.session.journal`), which let the writer wake only once per chunk interval.
 
 The reference, measured in this process: the ``/robot/state`` messages the recording wrote,
 already serialised, written again by a bare hot loop of the ``mcap`` package's writer (zstd,
-1 MiB chunks, every index — its defaults) into memory. The ratio is the recorder's writer
-thread CPU per control cycle over that loop's CPU per message (target ≤ 1.0); the reference is
-timed before and after each recording, and the better of the two is used. For the Rust writer
-it also prints the same bare loop run in bursts as the writer thread runs (the control cycles
-of one chunk interval, then a sleep of that interval), and the writer's cost over that; and the
-floor under any writer woken that way: the Rust engine alone (the recorder's, into a file,
-closing a chunk per burst), logging the same serialised messages with nothing else to do. A
-floor above the tight loop means the ratio's target is out of reach with chunks closed every
-interval, whatever the writer thread does besides.
+1 MiB chunks, every index — its defaults) into memory. The ratio is the recorder's writing
+CPU (both threads) per control cycle over that loop's CPU per message (target ≤ 1.0); the
+reference is timed before and after each recording, and the better of the two is used. For the
+Rust writer it also prints the same bare loop run in bursts as the writer thread runs (the
+control cycles of one chunk interval, then a sleep of that interval), and the writer's cost
+over that; and the floor under any writer woken that way: the Rust engine alone (the
+recorder's, into a file, closing a chunk per burst), logging the same serialised messages with
+nothing else to do. A floor above the tight loop means the ratio's target is out of reach with
+chunks closed every interval, whatever the writer thread does besides.
 
     $ .venv/bin/python benchmarks/bench_recording.py --seconds 60 --live
 """
@@ -203,7 +204,11 @@ def main() -> int:
         load = stats.writer_cpu / stats.duration
         size = result.path.stat().st_size
         print(f"\n{label}: {result.summary_line()}")
-        print(f"  writer CPU       {stats.writer_cpu:.2f} s = {100 * load:.2f} % of one core")
+        print(
+            f"  writer CPU       {stats.writer_cpu:.2f} s = {100 * load:.2f} % of one core "
+            f"(writer thread {stats.writer_cpu - stats.journal_cpu:.2f} s, the capture thread's "
+            f"journal appends and queueing {stats.journal_cpu:.2f} s)"
+        )
         print(
             f"  per cycle        {per_cycle * 1e6:.1f} us; bare mcap loop {reference * 1e6:.1f} us "
             f"per message; ratio {per_cycle / reference:.2f}"

@@ -102,6 +102,7 @@ def open_writer(
     config: WriterConfig | None = None,
     session_id: str | None = None,
     created_ns: int | None = None,
+    journal: bool = False,
 ) -> SessionWriter:
     """A :class:`SessionWriter` on ``path`` for the test trial and backend."""
     return SessionWriter(
@@ -111,6 +112,7 @@ def open_writer(
         backend=BACKEND,
         origin=ClockOrigin(backend_time=0.0, unix_ns=created_ns or time.time_ns()),
         config=config,
+        journal=journal,
     )
 
 

@@ -315,6 +315,28 @@ def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path)
     assert count == summary.samples
 
 
+def test_no_room_for_the_state_journal_refuses_to_start_and_leaves_no_file(tmp_path):
+    # 300 kB allowed per file: the session file starts, its 0.8 s journal (499 kB) cannot.
+    script = (
+        "import resource, signal, sys;"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN);"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000));"
+        "from dresscapture.cli import main;"
+        "sys.exit(main(sys.argv[1:]))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script, "record", "--backend", "synthetic", "--store",
+         str(tmp_path), "--duration", "5", "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )  # fmt: skip
+    assert done.returncode != 0
+    assert "no room for the recording's state journal" in done.stderr, done.stderr
+    assert "file-size limit" in done.stderr
+    assert not list(tmp_path.glob("*.mcap*")), "a half-made file or journal was left behind"
+
+
 @pytest.mark.soak
 def test_ten_minutes_of_two_arms_at_1khz_lose_nothing(tmp_path, capsys):
     store = SessionStore(tmp_path)
@@ -371,3 +393,44 @@ def test_a_write_that_fails_past_the_reserve_leaves_a_valid_file(tmp_path):
         assert count == summary.samples
     finally:
         subprocess.run(["umount", str(mount)], check=False)
+
+
+def test_an_event_is_written_to_the_file_at_once_not_at_the_chunk_interval(tmp_path):
+    # Chunks close every 60 s here, and no status records come: only the event can wake the
+    # writer before the stop. The file must grow by the event's chunk while still recording.
+    config = CaptureConfig(status_interval=600.0, writer=WriterConfig(chunk_interval=60.0))
+    with SyntheticBackend() as robot:
+        robot.set_mode(Mode.GUIDING)
+        recorder = Recorder(robot, SessionStore(tmp_path), trial=TRIAL, config=config)
+        with recorder:
+            recorder.wait(timeout=1.0)
+            before = recorder.path.stat().st_size
+            recorder.mark(EventKind.NOTE, "operator note")
+            recorder.wait(timeout=2.0)
+            during = recorder.path.stat().st_size
+    assert during > before, "the event waited for the chunk interval"
+    with open(recorder.result.path, "rb") as stream:
+        events = [m.data for _, _, m in make_reader(stream).iter_messages(topics=["/events"])]
+    assert sum(b"operator note" in data for data in events) == 1
+
+
+def test_cycles_a_held_up_writer_leaves_outside_the_full_journal_are_still_written(tmp_path):
+    from dresscapture.capture.handoff import Handoff
+    from dresscapture.session.journal import StateJournal
+
+    states = make_states(50, seed=9, start_seq=1)
+    writer = SessionWriter(
+        tmp_path / "held.mcap",
+        session_id="held",
+        trial=TRIAL,
+        backend=BACKEND,
+        origin=ClockOrigin(backend_time=0.0, unix_ns=time.time_ns()),
+    )
+    handoff = Handoff(capacity=1000)
+    handoff.attach(StateJournal(tmp_path / "held.journal", n_arms=2, capacity=20))
+    handoff.offer_all(states)  # the writer is not running: the journal fills after 20
+    handoff.close()
+    assert handoff.run_writer(writer, interval=1.0) is None
+    assert handoff.unjournaled == 30 and handoff.dropped_queue == 0
+    writer.close(handoff.stats(writer, EndReason.COMPLETED, ""))
+    assert read_session(writer.path).arms[0].seq.tolist() == [s.seq for s in states]

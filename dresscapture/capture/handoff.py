@@ -1,18 +1,22 @@
 """The bounded hand-off from the capture thread to the writer thread, with its accounting.
 
 The capture thread :meth:`Handoff.offer` s every control cycle it drains: cycles missing from
-the backend (gaps in ``seq``) are counted, and a full queue drops the cycle and counts it.
-Other records (events, keypoints, garment states) go through :meth:`Handoff.put_op` and are
-never dropped. The writer thread runs :meth:`Handoff.run_writer`: it wakes once per chunk
-interval, writes everything queued (runs of robot states in one call) and closes the chunk, so
-a killed process loses about one interval — and wakes only that often, since waking costs more
-than writing a sample.
+the backend (gaps in ``seq``) are counted, the cycle is appended to the recording's state
+journal (:mod:`dresscapture.session.journal`), where a killed process cannot lose it, and
+queued for the writer; a full queue drops the cycle and counts it (a full journal does not: the
+cycle is written, only not kill-safe until its chunk closes). Other records
+(events, keypoints, garment states) go through :meth:`Handoff.put_op`, are never dropped, and
+wake the writer. The writer thread runs :meth:`Handoff.run_writer`: it wakes once per chunk
+interval, or at once for a record other than a state, writes everything queued (runs of robot
+states in one call) and closes the chunk. It wakes only that often since waking a thread costs
+more than writing a sample; the journal, not the chunk interval, bounds what a kill loses.
 """
 
 from __future__ import annotations
 
 import logging
 import queue
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,6 +24,7 @@ from typing import Any
 
 from dresscapture.errors import DresscaptureError
 from dresscapture.robots.base import RobotState
+from dresscapture.session.journal import Appended, StateJournal
 from dresscapture.session.records import EndReason, RecordingStats
 from dresscapture.session.writer import SessionWriter
 
@@ -31,10 +36,19 @@ class _Op:
     func: Callable[[SessionWriter], None]
 
 
+@dataclass(frozen=True)
+class _Unjournaled:
+    """A state that is not in the journal (its ring was full, or its rows cannot hold the state:
+    another arm count, arrays of another shape or dtype): written like the others."""
+
+    state: RobotState
+
+
 _STOP = object()
 
-#: Most control cycles per chunk when the writer catches up after falling behind, so chunks
-#: (what a crash can lose, and what the disk-full reserve must cover) stay small.
+#: Most control cycles per chunk (a chunk interval at 1 kHz holds more, and so does a writer
+#: catching up after falling behind), so chunks stay within what the disk-full reserve covers
+#: (:data:`dresscapture.session.writer._END_RESERVE`: about 130 kB uncompressed each).
 CATCH_UP_CHUNK = 200
 
 
@@ -52,8 +66,20 @@ class Handoff:
         self.first_time: float | None = None
         self.writer_cpu = 0.0
         """CPU seconds the writer thread has used so far."""
+        self.unjournaled = 0
+        """Cycles queued without a journal row: written, but lost to a kill before their chunk
+        closes."""
+        self.journal_cpu = 0.0
+        """CPU seconds the capture thread has spent in :meth:`offer_all` (the journal's
+        appends and the queueing): the share of writing the file paid on that thread."""
         self._last_seq: int | None = None
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._journal: StateJournal | None = None
+        self._wake = threading.Event()
+
+    def attach(self, journal: StateJournal | None) -> None:
+        """Append every offered state to ``journal`` (before the capture thread starts)."""
+        self._journal = journal
 
     # -- capture side ------------------------------------------------------------------------
 
@@ -72,16 +98,35 @@ class Handoff:
         if self._queue.qsize() >= self.capacity:
             self.dropped_queue += 1
             return False
-        self._queue.put(state)
+        journal = self._journal
+        if journal is None:
+            self._queue.put(state)
+            return True
+        if journal.append(state) is Appended.STORED:
+            self._queue.put(state)
+        else:  # a held-up writer (the ring is full) or a state the rows cannot hold
+            self.unjournaled += 1
+            self._queue.put(_Unjournaled(state))
         return True
 
+    def offer_all(self, states: list[RobotState]) -> None:
+        """:meth:`offer` each drained state, timing it (:attr:`journal_cpu`)."""
+        start = time.thread_time()
+        offer = self.offer
+        for state in states:
+            offer(state)
+        self.journal_cpu += time.thread_time() - start
+
     def put_op(self, func: Callable[[SessionWriter], None]) -> None:
-        """Queue a record write; never dropped."""
+        """Queue a record write and wake the writer (it closes the record into a chunk at
+        once); never dropped."""
         self._queue.put(_Op(func))
+        self._wake.set()
 
     def close(self) -> None:
         """No more items: the writer finishes what is queued, then returns."""
         self._queue.put(_STOP)
+        self._wake.set()
 
     def stats(self, writer: SessionWriter, ended: EndReason, message: str) -> RecordingStats:
         """The end record: what the writer wrote and what this hand-off counted."""
@@ -94,36 +139,58 @@ class Handoff:
             missing_cycles=self.missing_cycles,
             max_gap=writer.max_gap,
             duration=(last - first) if first is not None and last is not None else 0.0,
-            writer_cpu=self.writer_cpu,
+            writer_cpu=self.writer_cpu + self.journal_cpu,
+            journal_cpu=self.journal_cpu,
         )
 
     # -- writer side -------------------------------------------------------------------------
 
     def run_writer(self, writer: SessionWriter, interval: float) -> DresscaptureError | None:
-        """Write until :meth:`close`, closing a chunk every ``interval`` s; returns the error
-        that stopped it (a full disk, ...), or None."""
+        """Write until :meth:`close`, closing a chunk every ``interval`` s and after every
+        record that is not a state; returns the error that stopped it (a full disk, ...), or
+        None."""
         cpu_start = time.thread_time()
         get = self._queue.get_nowait
+        journal = self._journal
+        journaled = 0  # journal rows taken from the queue (each is written before a flush)
         deadline = time.monotonic()
+
+        def write(batch: list[RobotState], in_journal: bool) -> None:
+            if in_journal and journal is not None:  # serialized from the rows, all at once
+                writer.write_states(batch, rows=journal.rows(journaled - len(batch), journaled))
+            else:
+                writer.write_states(batch)
+
         try:
             running = True
             while running:
                 batch: list[RobotState] = []  # consecutive states, written in one call
+                in_journal = True  # whether the batch's states are the journal's rows
                 pending = 0  # states since the last chunk close
                 try:
                     while True:
                         item = get()
-                        if type(item) is RobotState:
+                        kind = type(item)
+                        if kind is RobotState or kind is _Unjournaled:
+                            if (kind is RobotState) is not in_journal:
+                                if batch:
+                                    write(batch, in_journal)
+                                    batch = []
+                                in_journal = not in_journal
+                            if kind is RobotState:
+                                journaled += 1
+                            else:
+                                item = item.state
                             batch.append(item)
                             pending += 1
-                            if pending >= CATCH_UP_CHUNK:  # catching up: keep chunks small
-                                writer.write_states(batch)
-                                writer.flush()
+                            if pending >= CATCH_UP_CHUNK:  # keep chunks small
+                                write(batch, in_journal)
+                                self._close_chunk(writer, journal, journaled)
                                 batch = []
                                 pending = 0
-                        elif isinstance(item, _Op):
+                        elif kind is _Op:
                             if batch:  # keep the order of the queue
-                                writer.write_states(batch)
+                                write(batch, in_journal)
                                 batch = []
                             item.func(writer)
                         elif item is _STOP:
@@ -132,15 +199,22 @@ class Handoff:
                 except queue.Empty:
                     pass
                 if batch:
-                    writer.write_states(batch)
-                writer.flush()
+                    write(batch, in_journal)
+                self._close_chunk(writer, journal, journaled)
                 self.writer_cpu = time.thread_time() - cpu_start
                 now = time.monotonic()
                 deadline = deadline + interval if deadline + interval > now else now + interval
                 if running:
-                    time.sleep(deadline - now)
+                    self._wake.wait(deadline - now)  # a record other than a state wakes it
+                    self._wake.clear()
         except DresscaptureError as error:
             return error
         finally:
             self.writer_cpu = time.thread_time() - cpu_start
         return None
+
+    @staticmethod
+    def _close_chunk(writer: SessionWriter, journal: StateJournal | None, journaled: int) -> None:
+        writer.flush()
+        if journal is not None:  # the rows are in the file now: their slots may be reused
+            journal.durable = journaled

@@ -122,7 +122,9 @@ class Recorder:
             origin=ClockOrigin(backend_time=first.time, unix_ns=time.time_ns()),
             config=self.config.writer,
             live=live.open_session(self.session_id) if live is not None else None,
+            journal=live is None,  # live: chunks close every live_interval anyway
         )
+        self._handoff.attach(self._writer.journal)
         self._latest = first
         self._threads = [
             threading.Thread(target=self._write_loop, name="dresscapture-writer", daemon=True),
@@ -351,7 +353,7 @@ class Recorder:
             dropped_queue=handoff.dropped_queue,
             missing_cycles=handoff.missing_cycles,
             max_gap=writer.max_gap if writer else 0.0,
-            writer_cpu=handoff.writer_cpu,
+            writer_cpu=handoff.writer_cpu + handoff.journal_cpu,
             keypoints=self._keypoint_step.captured(),
             psi=keypoints.psi if (keypoints := self._keypoint_step.keypoints) else None,
             message=message,
@@ -377,8 +379,8 @@ class Recorder:
             self.backend.guide(step.targets)
 
     def _take(self, states: list[RobotState]) -> list[RobotState]:
+        self._handoff.offer_all(states)
         for state in states:
-            self._handoff.offer(state)
             self._live.push(state)
         if states:
             self._latest = states[-1]
@@ -436,7 +438,7 @@ class Recorder:
         raise_scheduling(self.backend.consumer_priority)
         writer = self._writer
         assert writer is not None
-        error = self._handoff.run_writer(writer, self.config.writer.chunk_interval)
+        error = self._handoff.run_writer(writer, writer.wake_interval)
         if isinstance(error, DiskFullError):
             self._finish(EndReason.DISK_FULL, str(error))
         elif error is not None:

@@ -67,7 +67,8 @@ class CaptureStatus:
     max_gap: float
     """Largest time between consecutive written samples, s."""
     writer_cpu: float
-    """CPU time of the writer thread so far, s."""
+    """CPU time writing the file took so far, s: the writer thread's and the capture thread's
+    appends to the state journal."""
     keypoints: tuple[str, ...] = ()
     """Keypoints captured so far."""
     psi: float | None = None

@@ -209,7 +209,10 @@ class RecordingStats:
     duration: float
     """Backend time from the first to the last sample, s."""
     writer_cpu: float
-    """CPU time the writer thread used, s."""
+    """CPU time writing the file took, s: the writer thread's, and the capture thread's
+    appends to the state journal (:attr:`journal_cpu`)."""
+    journal_cpu: float = 0.0
+    """Of :attr:`writer_cpu`, the capture thread's share (the journal's appends), s."""
 
     @property
     def dropped(self) -> int:
@@ -226,6 +229,7 @@ class RecordingStats:
             "max_gap_s": repr(self.max_gap),
             "duration_s": repr(self.duration),
             "writer_cpu_s": repr(self.writer_cpu),
+            "journal_cpu_s": repr(self.journal_cpu),
         }
 
     @classmethod
@@ -240,6 +244,7 @@ class RecordingStats:
                 max_gap=float(data["max_gap_s"]),
                 duration=float(data["duration_s"]),
                 writer_cpu=float(data.get("writer_cpu_s", "0")),
+                journal_cpu=float(data.get("journal_cpu_s", "0")),
             )
         except (KeyError, ValueError) as error:
             raise SessionError(f"the recording metadata record is invalid ({error})") from error

@@ -2,7 +2,9 @@
 
 mcap's seeking reader refuses a file without footer outright; reading the records in order
 instead gets every complete chunk back. :func:`recover_session` does that and writes a new, valid
-and indexed MCAP file: every complete chunk whose CRC holds, every metadata record, and a
+and indexed MCAP file: every complete chunk whose CRC holds, every metadata record, the robot
+states of the recording's state journal (``<name>.mcap.journal``, when the writer died before
+deleting it: :mod:`dresscapture.session.journal`) that are newer than the file's last, and a
 ``dresscapture.recovery`` record saying what happened. A damaged chunk is skipped and counted;
 reading stops at the first record that cannot be framed (a cut file ends there). Nothing is
 skipped silently: the :class:`RecoveryReport` says what was salvaged and what was lost.
@@ -33,7 +35,10 @@ from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
 from dresscapture.errors import SessionError
-from dresscapture.session.metadata import META_RECOVERY
+from dresscapture.session import schemas as sc
+from dresscapture.session import wire
+from dresscapture.session.journal import journal_path, read_journal
+from dresscapture.session.metadata import META_RECOVERY, META_SESSION, ClockOrigin
 from dresscapture.session.summary import BrokenSessionError
 
 _DAMAGE = (
@@ -68,6 +73,10 @@ class RecoveryReport:
     """Why reading stopped early, or ``""``."""
     first_time_ns: int | None
     last_time_ns: int | None
+    journal_states: int = 0
+    """Robot states added from the state journal (newer than the file's last)."""
+    journal_problem: str = ""
+    """Why the journal beside the file was not used, or ``""``."""
 
     @property
     def corrupt(self) -> bool:
@@ -85,9 +94,12 @@ class RecoveryReport:
         )
         damaged = f", {self.damaged_chunks} damaged chunk(s) skipped" if self.damaged_chunks else ""
         problem = f" ({self.problem})" if self.problem else ""
+        journal = f", {self.journal_states} states from the journal" if self.journal_states else ""
+        if self.journal_problem:
+            journal += f" (journal not used: {self.journal_problem})"
         return (
             f"{self.source.name} -> {self.output.name}: {self.chunks} chunks, {self.messages} "
-            f"messages{span}{damaged}; {state}{problem}"
+            f"messages{span}{damaged}{journal}; {state}{problem}"
         )
 
 
@@ -102,6 +114,12 @@ class _Copier:
         self.messages = 0
         self.first: int | None = None
         self.last: int | None = None
+        self.topics: dict[int, str] = {}
+        """Topic of each source channel id."""
+        self.last_state: tuple[int, bytes] | None = None
+        """Log time and data of the newest ``/robot/state`` message copied."""
+        self.session: dict[str, str] = {}
+        """The ``dresscapture.session`` metadata record."""
 
     def schema(self, schema: Schema) -> None:
         if schema.id not in self.schemas:
@@ -110,6 +128,7 @@ class _Copier:
             )
 
     def channel(self, channel: Channel) -> None:
+        self.topics[channel.id] = channel.topic
         if channel.id in self.channels:
             return
         schema_id = 0
@@ -139,7 +158,25 @@ class _Copier:
         self.messages += 1
         self.first = message.log_time if self.first is None else min(self.first, message.log_time)
         self.last = message.log_time if self.last is None else max(self.last, message.log_time)
+        if self.topics.get(message.channel_id) == sc.ROBOT_STATE and (
+            self.last_state is None or message.log_time >= self.last_state[0]
+        ):
+            self.last_state = (message.log_time, message.data)
         return True
+
+    def metadata(self, record: Metadata) -> None:
+        self.writer.add_metadata(record.name, dict(record.metadata))
+        if record.name == META_SESSION:
+            self.session = dict(record.metadata)
+
+    def state_channel(self) -> int:
+        """The output's ``/robot/state`` channel (registered when no chunk brought it)."""
+        for source_id, topic in self.topics.items():
+            if topic == sc.ROBOT_STATE and source_id in self.channels:
+                return self.channels[source_id]
+        name = sc.RobotStateMsg.DESCRIPTOR.full_name
+        schema = self.writer.register_schema(name, "protobuf", sc.schema_data(name))
+        return self.writer.register_channel(sc.ROBOT_STATE, "protobuf", schema)
 
 
 def _salvage(stream: IO[bytes], size: int, copier: _Copier) -> tuple[int, int, int, int, bool, str]:
@@ -187,13 +224,48 @@ def _salvage(stream: IO[bytes], size: int, copier: _Copier) -> tuple[int, int, i
         elif isinstance(record, Message):
             copier.message(record)
         elif isinstance(record, Metadata):
-            copier.writer.add_metadata(record.name, dict(record.metadata))
+            copier.metadata(record)
             metadata += 1
         elif isinstance(record, Attachment):
             copier.writer.add_attachment(
                 record.create_time, record.log_time, record.name, record.media_type, record.data
             )
     return chunks, damaged, metadata, good_offset, complete, problem
+
+
+def _add_journal(source: Path, copier: _Copier) -> tuple[int, str]:
+    """Add the journal's states newer than the last one copied; returns (states, problem)."""
+    path = journal_path(source)
+    if not path.exists():
+        return 0, ""
+    try:
+        journal = read_journal(path)
+    except SessionError as error:
+        return 0, str(error)
+    try:
+        origin = ClockOrigin(
+            backend_time=float(copier.session["clock_origin_backend_s"]),
+            unix_ns=int(copier.session["clock_origin_unix_ns"]),
+        )
+    except (KeyError, ValueError):
+        return 0, "the file has no readable dresscapture.session record to place its states by"
+    last_seq = -1
+    if copier.last_state is not None:
+        try:
+            last_seq = sc.RobotStateMsg.FromString(copier.last_state[1]).seq
+        except Exception as error:  # protobuf's DecodeError: a damaged message
+            return 0, f"the file's last robot state does not decode ({error})"
+    rows = journal.rows[journal.seq > last_seq]
+    if rows.shape[0] == 0:
+        return 0, ""
+    channel = copier.state_channel()
+    for row, data in zip(rows, wire.encode_state_rows(rows), strict=True):
+        log_time = origin.log_time(float(row[1]))
+        copier.writer.add_message(channel, log_time, data, log_time)
+        copier.messages += 1
+        copier.first = log_time if copier.first is None else min(copier.first, log_time)
+        copier.last = log_time if copier.last is None else max(copier.last, log_time)
+    return rows.shape[0], ""
 
 
 def recover_session(
@@ -235,6 +307,9 @@ def recover_session(
                 chunks, damaged, metadata, offset, complete, problem = _salvage(
                     stream, size, copier
                 )
+                journal_states, journal_problem = (
+                    (0, "") if complete else _add_journal(source, copier)
+                )
                 writer.add_metadata(
                     META_RECOVERY,
                     {
@@ -247,6 +322,8 @@ def recover_session(
                         "stopped_at_byte": str(offset),
                         "source_size": str(size),
                         "problem": problem,
+                        "journal_states": str(journal_states),
+                        "journal_problem": journal_problem,
                     },
                 )
                 writer.finish()
@@ -269,6 +346,8 @@ def recover_session(
         problem=problem,
         first_time_ns=copier.first,
         last_time_ns=copier.last,
+        journal_states=journal_states,
+        journal_problem=journal_problem,
     )
 
 

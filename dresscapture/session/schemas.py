@@ -111,7 +111,7 @@ _MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
         ("dropped_queue", "uint64", False),  # cycles lost because the writer queue was full
         ("missing_cycles", "uint64", False),  # cycles missing from the backend (seq gaps)
         ("max_gap", "double", False),  # largest time between consecutive samples, s
-        ("writer_cpu", "double", False),  # CPU time of the writer thread so far, s
+        ("writer_cpu", "double", False),  # CPU time writing the file took so far, s
     ],
     "SphericalState": [
         ("time", "double", False),  # backend clock, s

@@ -160,3 +160,90 @@ def timestamp(time_ns: int) -> bytes:
     return (b"\x08" + varint(seconds & 0xFFFF_FFFF_FFFF_FFFF) if seconds else b"") + (
         b"\x10" + varint(nanos) if nanos else b""
     )
+
+
+# -- robot states from journal rows, many at once ----------------------------------------------
+
+#: Byte offsets in a row (see :mod:`dresscapture.session.journal`): the head is seq and time,
+#: then per arm q, dq, tau (56 bytes each), the pose (128, row-major) and the gripper width.
+_ROW_HEAD = 16
+_ROW_ARM = 8 * 38
+
+
+def encode_state_rows(rows: np.ndarray) -> list[bytes]:
+    """``/robot/state`` messages of journal rows, byte for byte :func:`encode_robot_state`'s.
+
+    ``rows`` is an (n, 2 + 38 arms) float64 array of the journal's layout. Rows whose messages
+    share one layout (every field present, a seq of the same varint length) are put together
+    with a few numpy copies for all of them at once; the others (seq 0, a zero time or gripper
+    width, more than 8 arms) go through :func:`encode_robot_state` one by one.
+    """
+    from dresscapture.session.journal import state_from_row  # the journal imports the robots
+
+    n = rows.shape[0]
+    n_arms = (rows.shape[1] - 2) // 38
+    if n == 0:
+        return []
+    bits = rows.view(np.int64)
+    seq = bits[:, 0]
+    regular = (seq > 0) & (bits[:, 1] != 0)
+    for k in range(n_arms):
+        regular &= bits[:, 2 + 38 * k + 37] != 0
+    if n_arms > len(_PREFIXES):
+        regular[:] = False
+    lengths = np.ones(n, dtype=np.int64)
+    for shift in range(7, 63, 7):
+        lengths += seq >= (1 << shift)
+    kinds = np.where(regular, lengths, 0)
+    first_kind = int(kinds[0])
+    if first_kind and bool(np.all(kinds == first_kind)):  # the usual case: one layout
+        return _encode_layout(rows, first_kind, n_arms)
+    out: list[bytes] = [b""] * n
+    for kind in np.unique(kinds).tolist():
+        index = np.flatnonzero(kinds == kind)
+        if kind:
+            for i, data in zip(
+                index.tolist(), _encode_layout(rows[index], kind, n_arms), strict=True
+            ):
+                out[i] = data
+        else:
+            for i in index.tolist():
+                out[i] = encode_robot_state(state_from_row(rows[i]))
+    return out
+
+
+def _encode_layout(rows: np.ndarray, seq_length: int, n_arms: int) -> list[bytes]:
+    """Rows with every field present and a seq varint of ``seq_length`` bytes."""
+    n = rows.shape[0]
+    rows = np.ascontiguousarray(rows)
+    raw = rows.view(np.uint8).reshape(n, -1)
+    head = 1 + seq_length + 9  # 08 varint(seq) 11 <time>
+    arm_heads = [_ARM_HEADS[k][1] for k in range(n_arms)]
+    size = head + sum(len(h) + 3 * 58 - 2 + 3 + 128 + 9 for h in arm_heads)
+    out = np.zeros((n, size), dtype=np.uint8)
+    out[:, 0] = 0x08
+    seq = rows[:, 0].view(np.int64)
+    for j in range(seq_length):
+        more = 0x80 if j < seq_length - 1 else 0
+        out[:, 1 + j] = ((seq >> (7 * j)) & 0x7F) | more
+    out[:, 1 + seq_length] = 0x11
+    out[:, 2 + seq_length : head] = raw[:, 8:16]
+    at = head
+    for k, arm_head in enumerate(arm_heads):
+        src = _ROW_HEAD + _ROW_ARM * k
+        for tag, offset in ((arm_head, 0), (_TAG_DQ, 56), (_TAG_TAU, 112)):
+            out[:, at : at + len(tag)] = np.frombuffer(tag, dtype=np.uint8)
+            at += len(tag)
+            out[:, at : at + 56] = raw[:, src + offset : src + offset + 56]
+            at += 56
+        out[:, at : at + 3] = np.frombuffer(_TAG_POSE, dtype=np.uint8)
+        at += 3
+        word = 2 + 38 * k + 21
+        pose = rows[:, word : word + 16].reshape(n, 4, 4).transpose(0, 2, 1)
+        out[:, at : at + 128] = np.ascontiguousarray(pose).view(np.uint8).reshape(n, 128)
+        at += 128
+        out[:, at] = 0x31
+        out[:, at + 1 : at + 9] = raw[:, src + 296 : src + 304]
+        at += 9
+    data = out.tobytes()
+    return [data[i : i + size] for i in range(0, n * size, size)]

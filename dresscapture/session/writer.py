@@ -4,10 +4,13 @@ The file is an MCAP file with zstd-compressed chunks, each followed by its messa
 a summary (chunk, metadata and attachment indexes, statistics) at the end — what every MCAP
 reader, Foxglove's indexed reader included, expects. foxglove-sdk's Rust writer writes it by
 default (:mod:`dresscapture.session.engines`). Chunks are closed by time —
-:meth:`SessionWriter.flush`, every ``chunk_interval`` seconds — not only by size, so a writer
-killed at any moment (SIGKILL, or power loss after the last fsync) loses about that interval:
-everything before the last complete chunk is recovered by
-:func:`dresscapture.session.recover.recover_session`.
+:meth:`SessionWriter.flush`, every ``chunk_interval`` seconds, and whenever a record other than
+a robot state is written — not only by size. With ``journal=True`` the writer also keeps
+the recording's state journal beside the file (:mod:`dresscapture.session.journal`), which the
+capture thread appends every control cycle to: a process killed at any moment loses only the
+cycles not yet drained from the robot, since :func:`dresscapture.session.recover.recover_session`
+rebuilds every complete chunk and adds the journal's newer states. The journal is deleted when
+the file is closed.
 
 Robot states are written in batches (:meth:`SessionWriter.write_states`), serialized straight
 from their arrays (:mod:`dresscapture.session.wire`). With a live server
@@ -27,11 +30,14 @@ from __future__ import annotations
 
 import errno
 import logging
+import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
+
+import numpy as np
 
 from dresscapture.errors import SessionError
 from dresscapture.robots.base import BackendInfo, GarmentState, RobotState, TimedPath
@@ -39,6 +45,7 @@ from dresscapture.session import foxglove as fg
 from dresscapture.session import messages, wire
 from dresscapture.session import schemas as sc
 from dresscapture.session.engines import Engine, Logger, open_engine
+from dresscapture.session.journal import StateJournal, journal_path
 from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.metadata import (
     META_BACKEND,
@@ -78,9 +85,20 @@ class DiskFullError(SessionWriteError):
 class WriterConfig:
     """How a session file is written."""
 
-    chunk_interval: float = 0.02
-    """Seconds between chunk closes (:meth:`SessionWriter.flush`); bounds what a killed writer
-    loses."""
+    chunk_interval: float = 0.5
+    """Seconds between chunk closes (:meth:`SessionWriter.flush`) while only robot states come:
+    the recorder's writer thread wakes this often. A killed process loses no more for it, since
+    the states are in the journal (:mod:`dresscapture.session.journal`) as they are drained, and
+    every other record wakes the writer and is closed into a chunk at once; a power loss loses
+    up to this plus ``fsync_interval``."""
+    journal_span: float = 0.8
+    """Seconds of control cycles the state journal holds (at the backend's control rate): a
+    chunk interval and 0.3 s to spare, so that only a writer held up for longer leaves cycles
+    outside it (they are still written, but a kill meanwhile loses them)."""
+    live_interval: float = 0.02
+    """Seconds between the writer's wake-ups (and chunk closes) while a live server is attached:
+    how late the live view is. The recorder keeps no state journal then: a kill loses about this
+    interval."""
     chunk_size: int = 1 << 20
     """Also close a chunk once it holds this many uncompressed bytes."""
     fsync_interval: float = 1.0
@@ -103,6 +121,8 @@ class WriterConfig:
     def __post_init__(self) -> None:
         for name in (
             "chunk_interval",
+            "live_interval",
+            "journal_span",
             "fsync_interval",
             "viz_rate_hz",
             "path_rate_hz",
@@ -160,6 +180,7 @@ class SessionWriter:
         origin: ClockOrigin,
         config: WriterConfig | None = None,
         live: LiveChannels | None = None,
+        journal: bool = False,
     ) -> None:
         self.path = Path(path)
         self.config = config or WriterConfig()
@@ -204,7 +225,33 @@ class SessionWriter:
                 f"{_END_RESERVE // 1024} KiB free); free some space or record into another "
                 "--store"
             ) from error
+        self.journal: StateJournal | None = None
+        """The state journal, with ``journal=True``; the recorder's capture thread appends to
+        it."""
+        if journal:
+            journal_capacity = max(1, math.ceil(self.config.journal_span * backend.control_rate_hz))
+            try:
+                self.journal = StateJournal(
+                    journal_path(self.path), len(backend.arms), journal_capacity
+                )
+            except OSError as error:
+                self._discard_file()
+                if error.errno in _DISK_FULL_ERRNOS:
+                    raise DiskFullError(
+                        f"{self._full(error)}: there is no room for the recording's state "
+                        f"journal ({journal_capacity} control cycles); free some space or "
+                        "record into another --store"
+                    ) from error
+                raise SessionWriteError(
+                    f"cannot create the state journal beside {self.path} ({error.strerror}); "
+                    "check the store folder"
+                ) from error
         self._syncer = Syncer(self._sink.fd, self.config.fsync_interval)
+
+    @property
+    def wake_interval(self) -> float:
+        """How often the recorder's writer thread writes what is queued and closes a chunk."""
+        return self.config.live_interval if self._live is not None else self.config.chunk_interval
 
     def _discard_file(self) -> None:
         if self._engine is not None:
@@ -279,18 +326,26 @@ class SessionWriter:
 
     def write_state(self, state: RobotState) -> None:
         """One control cycle of both arms (and, decimated, its Foxglove view)."""
-        self._guard(self._write_states, (state,))
+        self._guard(self._write_states, (state,), ())
 
-    def write_states(self, states: Sequence[RobotState]) -> None:
-        """Consecutive control cycles, in order (the recorder's hot path)."""
-        self._guard(self._write_states, states)
+    def write_states(
+        self, states: Sequence[RobotState], *, rows: Sequence[np.ndarray] = ()
+    ) -> None:
+        """Consecutive control cycles, in order (the recorder's hot path). ``rows``: the same
+        states as journal rows (:meth:`StateJournal.rows`), serialized from them all at once
+        (:func:`wire.encode_state_rows`) with the Rust writer."""
+        self._guard(self._write_states, states, rows)
 
-    def _write_states(self, states: Sequence[RobotState]) -> None:
+    def _write_states(self, states: Sequence[RobotState], rows: Sequence[np.ndarray]) -> None:
         if not states:
             return
         log = self._loggers[sc.ROBOT_STATE]
         live = self._live_loggers.get(sc.ROBOT_STATE)
-        encode = self._encode_state
+        if rows and self.config.engine is Engine.FOXGLOVE:
+            encoded = [data for block in rows for data in wire.encode_state_rows(block)]
+        else:
+            encode = self._encode_state
+            encoded = [encode(state) for state in states]
         view = self._view
         due = view.next_due
         unix_ns, origin_s = self.origin.unix_ns, self.origin.backend_time
@@ -300,10 +355,9 @@ class SessionWriter:
             self.first_time = last = states[0].time
         open_bytes = self._open_bytes
         written = 0  # states not counted in self.samples yet
-        for state in states:
+        for state, data in zip(states, encoded, strict=True):
             t = state.time
             log_time = unix_ns + round((t - origin_s) * 1e9)  # ClockOrigin.log_time
-            data = encode(state)
             log(data, log_time, None)
             if live is not None:
                 live(data, log_time, None)
@@ -442,6 +496,8 @@ class SessionWriter:
             if self._live is not None:
                 self._live.close()
             os.close(self._sink.fd)
+            if self.journal is not None:  # the file now holds all it will ever hold
+                self.journal.close(delete=True)
             fsync_dir(self.path.parent)
 
     def _finish_after_error(self, stats: RecordingStats) -> None:
