@@ -3,6 +3,8 @@ rows' serialization against the per-state encoder."""
 
 from __future__ import annotations
 
+import errno
+import logging
 import shutil
 
 import numpy as np
@@ -13,6 +15,7 @@ from hypothesis import strategies as st
 from dresscapture.errors import SessionError
 from dresscapture.robots.base import ArmState, RobotState
 from dresscapture.session import wire
+from dresscapture.session import writer as writer_module
 from dresscapture.session.journal import (
     HEADER_BYTES,
     Appended,
@@ -25,6 +28,7 @@ from dresscapture.session.journal import (
 from dresscapture.session.reader import read_session
 from dresscapture.session.records import EndReason, RecordingStats
 from dresscapture.session.recover import recover_session
+from dresscapture.session.writer import WriterConfig
 from tests.session_files import make_states, open_writer
 
 
@@ -194,6 +198,22 @@ def test_the_writer_deletes_its_journal_when_it_closes_the_file(tmp_path):
     assert writer.journal is not None
     assert writer.journal.capacity == 800  # WriterConfig.journal_span at BACKEND's 1 kHz
     assert journal_path(writer.path).exists()
+    assert writer.wake_interval == WriterConfig().chunk_interval == 0.5
     stats = RecordingStats(EndReason.COMPLETED, "", 0, 0, 0, 0.0, 0.0, 0.0)
     writer.close(stats)
     assert not journal_path(writer.path).exists()
+
+
+def test_a_file_system_that_cannot_map_the_journal_records_with_short_chunks(
+    tmp_path, monkeypatch, caplog
+):
+    def no_mapping(path, n_arms, capacity):
+        raise OSError(errno.ENODEV, "No such device")  # mmap's error where it is unsupported
+
+    monkeypatch.setattr(writer_module, "StateJournal", no_mapping)
+    with caplog.at_level(logging.WARNING):
+        writer = open_writer(tmp_path / "s.mcap", journal=True)
+    assert writer.journal is None
+    assert writer.wake_interval == WriterConfig().unjournaled_chunk_interval == 0.02
+    assert "no state journal" in caplog.text and "chunks closed every 20 ms" in caplog.text
+    assert open_writer(tmp_path / "t.mcap", journal=False).wake_interval == 0.02

@@ -122,7 +122,7 @@ class Recorder:
             origin=ClockOrigin(backend_time=first.time, unix_ns=time.time_ns()),
             config=self.config.writer,
             live=live.open_session(self.session_id) if live is not None else None,
-            journal=live is None,  # live: chunks close every live_interval anyway
+            journal=live is None,  # live: chunks close every 20 ms for the view anyway
         )
         self._handoff.attach(self._writer.journal)
         self._latest = first

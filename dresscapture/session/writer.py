@@ -95,10 +95,10 @@ class WriterConfig:
     """Seconds of control cycles the state journal holds (at the backend's control rate): a
     chunk interval and 0.3 s to spare, so that only a writer held up for longer leaves cycles
     outside it (they are still written, but a kill meanwhile loses them)."""
-    live_interval: float = 0.02
-    """Seconds between the writer's wake-ups (and chunk closes) while a live server is attached:
-    how late the live view is. The recorder keeps no state journal then: a kill loses about this
-    interval."""
+    unjournaled_chunk_interval: float = 0.02
+    """Seconds between the recorder writer's wake-ups and chunk closes when there is no state
+    journal: while a live server is attached (how late the live view is), or where the journal
+    could not be mapped. A kill then loses about this interval."""
     chunk_size: int = 1 << 20
     """Also close a chunk once it holds this many uncompressed bytes."""
     fsync_interval: float = 1.0
@@ -121,7 +121,7 @@ class WriterConfig:
     def __post_init__(self) -> None:
         for name in (
             "chunk_interval",
-            "live_interval",
+            "unjournaled_chunk_interval",
             "journal_span",
             "fsync_interval",
             "viz_rate_hz",
@@ -235,23 +235,30 @@ class SessionWriter:
                     journal_path(self.path), len(backend.arms), journal_capacity
                 )
             except OSError as error:
-                self._discard_file()
                 if error.errno in _DISK_FULL_ERRNOS:
+                    self._discard_file()
                     raise DiskFullError(
                         f"{self._full(error)}: there is no room for the recording's state "
                         f"journal ({journal_capacity} control cycles); free some space or "
                         "record into another --store"
                     ) from error
-                raise SessionWriteError(
-                    f"cannot create the state journal beside {self.path} ({error.strerror}); "
-                    "check the store folder"
-                ) from error
+                _log.warning(
+                    "%s: no state journal (%s); recording with chunks closed every %.0f ms "
+                    "instead, which a kill can lose",
+                    self.path.name,
+                    error,
+                    1e3 * self.config.unjournaled_chunk_interval,
+                )
         self._syncer = Syncer(self._sink.fd, self.config.fsync_interval)
 
     @property
     def wake_interval(self) -> float:
-        """How often the recorder's writer thread writes what is queued and closes a chunk."""
-        return self.config.live_interval if self._live is not None else self.config.chunk_interval
+        """How often the recorder's writer thread writes what is queued and closes a chunk: the
+        chunk interval with a state journal, the unjournaled one without."""
+        config = self.config
+        if self.journal is not None:
+            return config.chunk_interval
+        return config.unjournaled_chunk_interval
 
     def _discard_file(self) -> None:
         if self._engine is not None:
