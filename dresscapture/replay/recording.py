@@ -4,7 +4,10 @@ The replay loop drains the backend itself (it watches every state), so its state
 session through :class:`ReplayRecording` — pass :meth:`ReplayRecording.write_states` as
 ``Replay(on_states=...)`` — rather than through a :class:`~dresscapture.capture.Recorder`.
 The file is a normal session (``kind = "replay"``): a replay that ends with a robot error or a
-lost arm is closed cleanly, its end record saying so.
+lost arm is closed cleanly, its end record saying so. As in a recording, every state also goes
+to the session's state journal and a chunk is closed every ``chunk_interval`` of the backend's
+clock, so a killed process loses only the states the replay had not drained yet (``sessions
+recover``).
 
 Example::
 
@@ -64,6 +67,7 @@ class ReplayRecording:
         self._last_seq: int | None = None
         self._max_gap = 0.0
         self._cpu = 0.0
+        self._next_chunk = 0.0
         self._end: tuple[SessionEnd, str] = (SessionEnd.INTERRUPTED, "the replay did not finish")
 
     def start(
@@ -80,7 +84,9 @@ class ReplayRecording:
             trial=self.trial,
             backend=self.backend.info,
             origin=ClockOrigin(backend_time=now, unix_ns=time.time_ns()),
+            journal=True,
         )
+        self._next_chunk = now + self._writer.wake_interval  # on the backend's clock
         self._writer.write_event(now, EventKind.START, f"replay {self.session_id}")
         if keypoints is not None:
             self._writer.write_keypoints(keypoints, now)
@@ -92,7 +98,16 @@ class ReplayRecording:
         """Every executed state (the ``on_states`` of :class:`~dresscapture.replay.Replay`)."""
         writer = self._require()
         started = time.thread_time()
+        journal = writer.journal
+        if journal is not None:
+            for state in states:
+                journal.append(state)  # a full ring or an odd state: written all the same
         writer.write_states(states)
+        if states and states[-1].time >= self._next_chunk:
+            self._next_chunk = states[-1].time + writer.wake_interval
+            writer.flush()
+            if journal is not None:  # this thread appends too: every row is in the file now
+                journal.durable = journal.count
         for state in states:
             if self._last_seq is not None and self._last_time is not None:
                 self._missing += max(state.seq - self._last_seq - 1, 0)
