@@ -396,9 +396,9 @@ def test_a_write_that_fails_past_the_reserve_leaves_a_valid_file(tmp_path):
 
 
 def test_an_event_is_written_to_the_file_at_once_not_at_the_chunk_interval(tmp_path):
-    # Chunks close every 60 s here, and no status records come: only the event can wake the
+    # Chunks close every 600 s here, and no status records come: only the event can wake the
     # writer before the stop. The file must grow by the event's chunk while still recording.
-    config = CaptureConfig(status_interval=600.0, writer=WriterConfig(chunk_interval=60.0))
+    config = CaptureConfig(status_interval=600.0, writer=WriterConfig(chunk_interval=600.0))
     with SyntheticBackend() as robot:
         robot.set_mode(Mode.GUIDING)
         recorder = Recorder(robot, SessionStore(tmp_path), trial=TRIAL, config=config)
@@ -406,9 +406,11 @@ def test_an_event_is_written_to_the_file_at_once_not_at_the_chunk_interval(tmp_p
             recorder.wait(timeout=1.0)
             before = recorder.path.stat().st_size
             recorder.mark(EventKind.NOTE, "operator note")
-            recorder.wait(timeout=2.0)
+            deadline = time.monotonic() + 60.0  # a bound, not a wait: it passes when it grows
+            while recorder.path.stat().st_size == before and time.monotonic() < deadline:
+                time.sleep(0.01)
             during = recorder.path.stat().st_size
-    assert during > before, "the event waited for the chunk interval"
+    assert during > before, "the event waited for the chunk interval (600 s)"
     with open(recorder.result.path, "rb") as stream:
         events = [m.data for _, _, m in make_reader(stream).iter_messages(topics=["/events"])]
     assert sum(b"operator note" in data for data in events) == 1

@@ -29,7 +29,7 @@ from dresscapture.session.reader import read_session
 from dresscapture.session.records import EndReason, RecordingStats
 from dresscapture.session.recover import recover_session
 from dresscapture.session.writer import WriterConfig
-from tests.session_files import make_states, open_writer
+from tests.session_files import BACKEND, make_states, open_writer
 
 
 def _same_state(a: RobotState, b: RobotState) -> None:
@@ -219,24 +219,31 @@ def test_a_file_system_that_cannot_map_the_journal_records_with_short_chunks(
     assert open_writer(tmp_path / "t.mcap", journal=False).wake_interval == 0.02
 
 
+class _StartsAtZero:
+    """What a replay recording asks of its backend: who it is, and the clock at the start."""
+
+    info = BACKEND
+
+    def read_state(self) -> RobotState:
+        return make_states(1)[0]  # seq 0 at t = 0 s, where the states below go on from
+
+
 def test_a_killed_replay_recording_is_recovered_with_every_state_it_was_handed(tmp_path):
     from dresscapture.replay.recording import ReplayRecording
     from dresscapture.robots.base import TimedPath
-    from dresscapture.robots.synthetic import SyntheticBackend
     from dresscapture.session.store import SessionStore
     from tests.session_files import trial
 
     states = make_states(1300, seed=10, start_seq=1)  # 1.3 s of backend time
-    with SyntheticBackend() as backend:
-        recording = ReplayRecording(SessionStore(tmp_path / "store"), backend, trial())
-        points = np.zeros((2, 2, 3))
-        recording.start(TimedPath(times=np.array([0.0, 1.0]), positions=points, arms=(0, 1)))
-        for first in range(0, len(states), 10):
-            recording.write_states(states[first : first + 10])
-        killed = tmp_path / "killed.mcap"  # as a kill leaves it: no end, the journal beside it
-        shutil.copy(recording.path, killed)
-        shutil.copy(journal_path(recording.path), journal_path(killed))
-        recording.close()
+    recording = ReplayRecording(SessionStore(tmp_path / "store"), _StartsAtZero(), trial())
+    points = np.zeros((2, 2, 3))
+    recording.start(TimedPath(times=np.array([0.0, 1.0]), positions=points, arms=(0, 1)))
+    for first in range(0, len(states), 10):
+        recording.write_states(states[first : first + 10])
+    killed = tmp_path / "killed.mcap"  # as a kill leaves it: no end, the journal beside it
+    shutil.copy(recording.path, killed)
+    shutil.copy(journal_path(recording.path), journal_path(killed))
+    recording.close()
     assert not journal_path(recording.path).exists()
     report = recover_session(killed, tmp_path / "out.mcap")
     # Chunks closed at 0.5 and 1.0 s of the backend's clock; the last 0.3 s only journaled.

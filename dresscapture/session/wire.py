@@ -21,7 +21,8 @@ Wire layout of ``RobotState`` (field numbers of :mod:`dresscapture.session.schem
         31 <8 bytes>          gripper_width, left out when +0.0
 
 Arrays of another shape or dtype fall back to the reference encoder, so the result is always
-what protobuf would write.
+what protobuf would write. :func:`encode_state_rows` writes the same bytes for many states at
+once from the rows of the state journal (:mod:`dresscapture.session.journal`).
 
 Also here: the pieces the Foxglove view is serialized from (:func:`encode_doubles` for
 ``Vector3``, ``Quaternion`` and ``SphericalState``, :func:`message_field`, :func:`timestamp`).
@@ -38,6 +39,7 @@ import numpy as np
 
 from dresscapture.robots.base import RobotState
 from dresscapture.session import messages
+from dresscapture.session.journal import state_from_row
 
 _DOUBLE = struct.Struct("<d").pack
 _FLOAT64 = np.dtype("<f8")
@@ -178,8 +180,6 @@ def encode_state_rows(rows: np.ndarray) -> list[bytes]:
     with a few numpy copies for all of them at once; the others (seq 0, a zero time or gripper
     width, more than 8 arms) go through :func:`encode_robot_state` one by one.
     """
-    from dresscapture.session.journal import state_from_row  # the journal imports the robots
-
     n = rows.shape[0]
     n_arms = (rows.shape[1] - 2) // 38
     if n == 0:
