@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import subprocess
 import sys
@@ -416,7 +417,9 @@ def test_an_event_is_written_to_the_file_at_once_not_at_the_chunk_interval(tmp_p
     assert sum(b"operator note" in data for data in events) == 1
 
 
-def test_cycles_a_held_up_writer_leaves_outside_the_full_journal_are_still_written(tmp_path):
+def test_cycles_a_held_up_writer_leaves_outside_the_full_journal_are_still_written(
+    tmp_path, caplog
+):
     from dresscapture.capture.handoff import Handoff
     from dresscapture.session.journal import StateJournal
 
@@ -430,7 +433,10 @@ def test_cycles_a_held_up_writer_leaves_outside_the_full_journal_are_still_writt
     )
     handoff = Handoff(capacity=1000)
     handoff.attach(StateJournal(tmp_path / "held.journal", n_arms=2, capacity=20))
-    handoff.offer_all(states)  # the writer is not running: the journal fills after 20
+    with caplog.at_level(logging.WARNING):
+        handoff.offer_all(states)  # the writer is not running: the journal fills after 20
+    assert caplog.text.count("not in the state journal") == 1
+    assert "the writer is held up and the journal is full" in caplog.text
     handoff.close()
     assert handoff.run_writer(writer, interval=1.0) is None
     assert handoff.unjournaled == 30 and handoff.dropped_queue == 0

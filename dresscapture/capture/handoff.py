@@ -102,11 +102,24 @@ class Handoff:
         if journal is None:
             self._queue.put(state)
             return True
-        if journal.append(state) is Appended.STORED:
+        appended = journal.append(state)
+        if appended is Appended.STORED:
             self._queue.put(state)
-        else:  # a held-up writer (the ring is full) or a state the rows cannot hold
-            self.unjournaled += 1
-            self._queue.put(_Unjournaled(state))
+            return True
+        if not self.unjournaled:  # once per recording: it says the kill bound no longer holds
+            why = (
+                "the writer is held up and the journal is full"
+                if appended is Appended.FULL
+                else "the state does not fit the journal's rows"
+            )
+            _log.warning(
+                "cycle %d is not in the state journal (%s): it is written, but a kill before "
+                "its chunk closes loses it",
+                state.seq,
+                why,
+            )
+        self.unjournaled += 1
+        self._queue.put(_Unjournaled(state))
         return True
 
     def offer_all(self, states: list[RobotState]) -> None:
