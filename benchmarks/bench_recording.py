@@ -201,6 +201,7 @@ def main() -> int:
         after = reference_cost_per_message(reference_messages)
         reference = min(x for x in (before, after) if x is not None)
         per_cycle = stats.writer_cpu / max(stats.samples, 1)
+        thread_cycle = (stats.writer_cpu - stats.journal_cpu) / max(stats.samples, 1)
         load = stats.writer_cpu / stats.duration
         size = result.path.stat().st_size
         print(f"\n{label}: {result.summary_line()}")
@@ -211,7 +212,8 @@ def main() -> int:
         )
         print(
             f"  per cycle        {per_cycle * 1e6:.1f} us; bare mcap loop {reference * 1e6:.1f} us "
-            f"per message; ratio {per_cycle / reference:.2f}"
+            f"per message; ratio {per_cycle / reference:.2f} (the writer thread alone "
+            f"{thread_cycle * 1e6:.1f} us, ratio {thread_cycle / reference:.2f})"
         )
         print(f"  file             {size / 1e6 / stats.duration * 60:.1f} MB/min")
         if engine is Engine.FOXGLOVE and not live:
