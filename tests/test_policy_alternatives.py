@@ -14,9 +14,9 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from dresscapture.errors import LearningError, ModelFileError
-from dresscapture.learning.alternatives import POLICY_NAMES, load_policy, train_policy
 from dresscapture.learning.alternatives.holdout import rms, squared_path_errors
 from dresscapture.learning.evaluation import interior_folds
+from dresscapture.studies.named_policies import POLICY_NAMES, load_policy, train_policy
 from dresscapture.synthetic import synthetic_demonstrations
 
 ANGLES = (121.0, 128.0, 134.0, 140.0, 147.0)

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from dresscapture.cli import main
-from dresscapture.learning.alternatives import POLICY_NAMES
+from dresscapture.studies.named_policies import POLICY_NAMES
 from tests.study_support import N_DEMOS, cache_with_demos, read_study, run_full_size
 
 ARGS = ["study", "policies", "--trials", "1", "--demos", str(N_DEMOS)]

@@ -3,7 +3,7 @@ demonstration, on the same demonstrations and the same held-out postures.
 
 * Demonstrations: the twin's expert at the paper's eight elbow angles (``--demos`` fewer, spread
   over the range), tight garment, both arms, nominal subject (:mod:`dresscapture.studies.demos`).
-* Every policy of :mod:`dresscapture.learning.alternatives` is trained on all of them, and for
+* Every policy of :mod:`dresscapture.studies.named_policies` is trained on all of them, and for
   the learning curve on 2 and 4 of them (spread over the range; the points of 2, 4, 8 that leave
   at least as many demonstrations out as they train on).
 * ``held_out_rms_mm``: with all demonstrations, the leave-one-demonstration-out path error
@@ -24,10 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from dresscapture.learning.alternatives import MIN_DEMONSTRATIONS, POLICY_NAMES
 from dresscapture.sim.evaluation import TEST_PSI_DEG
 from dresscapture.studies import demos as demo_plan
 from dresscapture.studies.figures import policy_figures
+from dresscapture.studies.named_policies import MIN_DEMONSTRATIONS, POLICY_NAMES
 from dresscapture.studies.replays import replay_task, train_task
 from dresscapture.studies.runner import Findings, StudyOptions
 from dresscapture.studies.tasks import Task, TaskResult, derive_seed

@@ -1,6 +1,6 @@
 """The tasks the studies share: train a policy on recorded demonstrations, replay it on the twin.
 
-* :func:`train`: one policy of :mod:`dresscapture.learning.alternatives` trained on a subset of
+* :func:`train`: one policy of :mod:`dresscapture.studies.named_policies` trained on a subset of
   the demonstrations (its inputs), optionally with its held-out path error; the policy file is
   the task's blob, so a replay on any machine (a Ray node) needs nothing but its inputs.
 * :func:`replay`: a fresh twin for one subject, posture and garment; arm 0 touches the
@@ -18,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from dresscapture.learning.alternatives import MIN_DEMONSTRATIONS, load_policy
-from dresscapture.learning.alternatives import train_policy as train_named
 from dresscapture.learning.alternatives.holdout import rms, squared_path_errors
 from dresscapture.learning.evaluation import interior_folds
 from dresscapture.studies import demos as demo_plan
+from dresscapture.studies.named_policies import MIN_DEMONSTRATIONS, load_policy
+from dresscapture.studies.named_policies import train_policy as train_named
 from dresscapture.studies.tasks import Task, TaskResult
 
 #: Points generated per arm (as the Table I experiment generates them).
