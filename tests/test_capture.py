@@ -19,7 +19,7 @@ from dresscapture.errors import GeometryError
 from dresscapture.geometry import DressingFrame
 from dresscapture.robots.base import Mode
 from dresscapture.robots.synthetic import SyntheticBackend, SyntheticConfig
-from dresscapture.robots.synthetic_driver import SyntheticDresser
+from dresscapture.robots.synthetic_driver import SyntheticDresser, synthetic_posture
 from dresscapture.session.live import CaptureState, LiveUpdate
 from dresscapture.session.metadata import ClockOrigin
 from dresscapture.session.reader import read_session
@@ -253,7 +253,7 @@ def _mount_tmpfs(target, size: str) -> bool:
 def test_a_full_disk_stops_the_recorder_with_a_valid_file(tmp_path):
     mount = tmp_path / "small"
     mount.mkdir()
-    if not _mount_tmpfs(mount, "1m"):
+    if not _mount_tmpfs(mount, "3m"):  # the 2 s state journal takes 1.25 MB of it
         pytest.skip("mounting a size-limited tmpfs needs root; the RLIMIT_FSIZE test covers it")
     try:
         store = SessionStore(mount)
@@ -276,11 +276,12 @@ def test_a_full_disk_stops_the_recorder_with_a_valid_file(tmp_path):
 
 
 def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path):
-    # RLIMIT_FSIZE makes the kernel refuse writes past 600 kB (EFBIG): a full disk without root.
+    # RLIMIT_FSIZE makes the kernel refuse writes past 1.6 MB (EFBIG): a full disk without root.
+    # (The limit is per file: the 1.25 MB state journal fits under it.)
     script = (
         "import resource, signal, sys;"
         "signal.signal(signal.SIGXFSZ, signal.SIG_IGN);"
-        "resource.setrlimit(resource.RLIMIT_FSIZE, (600_000, 600_000));"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (1_600_000, 1_600_000));"
         "from dresscapture.cli import main;"
         "sys.exit(main(sys.argv[1:]))"
     )
@@ -305,7 +306,7 @@ def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path)
     assert done.returncode == 1, done.stderr
     assert "file-size limit" in done.stderr and "closed normally" in done.stderr
     (path,) = tmp_path.glob("*.mcap")
-    assert path.stat().st_size <= 600_000
+    assert path.stat().st_size <= 1_600_000
     summary = read_summary(path)
     assert summary.ended is EndReason.DISK_FULL and summary.samples > 100
     assert _seq_gaps(path)[0] == 0
@@ -317,7 +318,7 @@ def test_a_file_size_limit_ends_the_cli_recording_with_a_clear_message(tmp_path)
 
 
 def test_no_room_for_the_state_journal_refuses_to_start_and_leaves_no_file(tmp_path):
-    # 300 kB allowed per file: the session file starts, its 0.8 s journal (499 kB) cannot.
+    # 300 kB allowed per file: the session file starts, its 2 s journal (1.25 MB) cannot.
     script = (
         "import resource, signal, sys;"
         "signal.signal(signal.SIGXFSZ, signal.SIG_IGN);"
@@ -442,3 +443,22 @@ def test_cycles_a_held_up_writer_leaves_outside_the_full_journal_are_still_writt
     assert handoff.unjournaled == 30 and handoff.dropped_queue == 0
     writer.close(handoff.stats(writer, EndReason.COMPLETED, ""))
     assert read_session(writer.path).arms[0].seq.tolist() == [s.seq for s in states]
+
+
+def test_an_update_without_new_samples_keeps_the_arms_in_its_shapes():
+    # The live feed also publishes when the capture thread brought nothing since the last
+    # update (a busy machine): consumers index arms, so the shapes keep them.
+    from dresscapture.session.live import CaptureStatus, LiveFeed
+
+    status = CaptureStatus(
+        state=CaptureState.RECORDING, elapsed=0.0, samples=0, written=0, dropped_queue=0,
+        missing_cycles=0, max_gap=0.0, writer_cpu=0.0,
+    )  # fmt: skip
+    frame = DressingFrame.from_keypoints(*synthetic_posture(0))
+    for n_arms in (1, 2):
+        update = LiveFeed.make_update([], frame, status, n_arms)
+        assert update.times.shape == (0,) and update.ee_positions.shape == (0, n_arms, 3)
+        assert update.gripper_widths.shape == (0, n_arms)
+        assert update.spherical is not None and update.spherical.shape == (0, n_arms, 3)
+    full = LiveFeed.make_update(make_states(4), frame, status, n_arms=1)  # the states' own count
+    assert full.ee_positions.shape == (4, 2, 3)

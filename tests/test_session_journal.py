@@ -196,7 +196,7 @@ def test_a_damaged_journal_is_reported_and_the_chunks_are_still_recovered(tmp_pa
 def test_the_writer_deletes_its_journal_when_it_closes_the_file(tmp_path):
     writer = open_writer(tmp_path / "s.mcap", journal=True)
     assert writer.journal is not None
-    assert writer.journal.capacity == 800  # WriterConfig.journal_span at BACKEND's 1 kHz
+    assert writer.journal.capacity == 2000  # WriterConfig.journal_span at BACKEND's 1 kHz
     assert journal_path(writer.path).exists()
     assert writer.wake_interval == WriterConfig().chunk_interval == 0.5
     stats = RecordingStats(EndReason.COMPLETED, "", 0, 0, 0, 0.0, 0.0, 0.0)

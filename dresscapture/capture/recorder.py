@@ -99,7 +99,7 @@ class Recorder:
         self._writer: SessionWriter | None = None
         self._final_stats: RecordingStats | None = None
         self._result: RecordingResult | None = None
-        self._live = LiveFeed(self.status, self.config.live_rate_hz)
+        self._live = LiveFeed(self.status, self.config.live_rate_hz, n_arms=len(backend.info.arms))
         self._threads: list[threading.Thread] = []
 
     # -- lifecycle ---------------------------------------------------------------------------

@@ -139,14 +139,21 @@ class LiveFeed:
     max_pending : int
         Samples kept between updates; if observers fall behind, the oldest are skipped (the
         recording itself is not affected).
+    n_arms : int
+        Arms of the backend: the shape of an update's arrays when no sample came since the last.
     """
 
     def __init__(
-        self, status: Callable[[], CaptureStatus], rate_hz: float = 30.0, max_pending: int = 10_000
+        self,
+        status: Callable[[], CaptureStatus],
+        rate_hz: float = 30.0,
+        max_pending: int = 10_000,
+        n_arms: int = 2,
     ) -> None:
         if not rate_hz > 0:
             raise ValueError(f"rate_hz must be positive, got {rate_hz}")
         self._status = status
+        self._n_arms = n_arms
         self._period = 1.0 / rate_hz
         self._pending: deque[RobotState] = deque(maxlen=max_pending)
         self._lock = threading.Lock()
@@ -208,7 +215,7 @@ class LiveFeed:
         batch = self._take()
         if not observers:
             return
-        update = self.make_update(batch, self._frame, self._status())
+        update = self.make_update(batch, self._frame, self._status(), self._n_arms)
         for observer in observers:
             try:
                 observer(update)
@@ -220,10 +227,14 @@ class LiveFeed:
 
     @staticmethod
     def make_update(
-        batch: list[RobotState], frame: DressingFrame | None, status: CaptureStatus
+        batch: list[RobotState],
+        frame: DressingFrame | None,
+        status: CaptureStatus,
+        n_arms: int = 2,
     ) -> LiveUpdate:
-        """A :class:`LiveUpdate` from states (vectorised φ, r, θ)."""
-        n_arms = len(batch[0].arms) if batch else 0
+        """A :class:`LiveUpdate` from states (vectorised φ, r, θ); with no states, its arrays
+        are empty with ``n_arms`` arms."""
+        n_arms = len(batch[0].arms) if batch else n_arms
         positions = np.array(
             [[arm.ee_pose[:3, 3] for arm in s.arms] for s in batch], dtype=np.float64
         ).reshape(len(batch), n_arms, 3)

@@ -91,10 +91,11 @@ class WriterConfig:
     the states are in the journal (:mod:`dresscapture.session.journal`) as they are drained, and
     every other record wakes the writer and is closed into a chunk at once; a power loss loses
     up to this plus ``fsync_interval``."""
-    journal_span: float = 0.8
+    journal_span: float = 2.0
     """Seconds of control cycles the state journal holds (at the backend's control rate): a
-    chunk interval and 0.3 s to spare, so that only a writer held up for longer leaves cycles
-    outside it (they are still written, but a kill meanwhile loses them)."""
+    chunk interval and 1.5 s to spare, so that only a writer held up for longer leaves cycles
+    outside it (they are still written, but a kill meanwhile loses them). A suite run beside a
+    CPU-bound process once held the writer up 0.3 s past its wake."""
     unjournaled_chunk_interval: float = 0.02
     """Seconds between the recorder writer's wake-ups and chunk closes when there is no state
     journal: while a live server is attached (how late the live view is), or where the journal
