@@ -77,6 +77,11 @@ class Handoff:
         self._journal: StateJournal | None = None
         self._wake = threading.Event()
 
+    @property
+    def file_cpu(self) -> float:
+        """CPU seconds writing the file has taken: the writer thread's and the journal's."""
+        return self.writer_cpu + self.journal_cpu
+
     def attach(self, journal: StateJournal | None) -> None:
         """Append every offered state to ``journal`` (before the capture thread starts)."""
         self._journal = journal
@@ -152,7 +157,7 @@ class Handoff:
             missing_cycles=self.missing_cycles,
             max_gap=writer.max_gap,
             duration=(last - first) if first is not None and last is not None else 0.0,
-            writer_cpu=self.writer_cpu + self.journal_cpu,
+            writer_cpu=self.file_cpu,
             journal_cpu=self.journal_cpu,
         )
 

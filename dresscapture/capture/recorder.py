@@ -353,7 +353,7 @@ class Recorder:
             dropped_queue=handoff.dropped_queue,
             missing_cycles=handoff.missing_cycles,
             max_gap=writer.max_gap if writer else 0.0,
-            writer_cpu=handoff.writer_cpu + handoff.journal_cpu,
+            writer_cpu=handoff.file_cpu,
             keypoints=self._keypoint_step.captured(),
             psi=keypoints.psi if (keypoints := self._keypoint_step.keypoints) else None,
             message=message,

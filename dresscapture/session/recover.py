@@ -155,14 +155,18 @@ class _Copier:
             message.publish_time,
             message.sequence,
         )
-        self.messages += 1
-        self.first = message.log_time if self.first is None else min(self.first, message.log_time)
-        self.last = message.log_time if self.last is None else max(self.last, message.log_time)
+        self.counted(message.log_time)
         if self.topics.get(message.channel_id) == sc.ROBOT_STATE and (
             self.last_state is None or message.log_time >= self.last_state[0]
         ):
             self.last_state = (message.log_time, message.data)
         return True
+
+    def counted(self, log_time: int) -> None:
+        """Count one message written to the output (and its time in the span)."""
+        self.messages += 1
+        self.first = log_time if self.first is None else min(self.first, log_time)
+        self.last = log_time if self.last is None else max(self.last, log_time)
 
     def metadata(self, record: Metadata) -> None:
         self.writer.add_metadata(record.name, dict(record.metadata))
@@ -262,9 +266,7 @@ def _add_journal(source: Path, copier: _Copier) -> tuple[int, str]:
     for row, data in zip(rows, wire.encode_state_rows(rows), strict=True):
         log_time = origin.log_time(float(row[1]))
         copier.writer.add_message(channel, log_time, data, log_time)
-        copier.messages += 1
-        copier.first = log_time if copier.first is None else min(copier.first, log_time)
-        copier.last = log_time if copier.last is None else max(copier.last, log_time)
+        copier.counted(log_time)
     return rows.shape[0], ""
 
 
