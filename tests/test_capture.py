@@ -253,7 +253,7 @@ def _mount_tmpfs(target, size: str) -> bool:
 def test_a_full_disk_stops_the_recorder_with_a_valid_file(tmp_path):
     mount = tmp_path / "small"
     mount.mkdir()
-    if not _mount_tmpfs(mount, "3m"):  # the 2 s state journal takes 1.25 MB of it
+    if not _mount_tmpfs(mount, "3m"):  # the 2 s state journal takes 1.36 MB of it
         pytest.skip("mounting a size-limited tmpfs needs root; the RLIMIT_FSIZE test covers it")
     try:
         store = SessionStore(mount)

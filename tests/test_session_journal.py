@@ -6,6 +6,7 @@ from __future__ import annotations
 import errno
 import logging
 import shutil
+import struct
 
 import numpy as np
 import pytest
@@ -28,6 +29,7 @@ from dresscapture.session.journal import (
 from dresscapture.session.reader import read_session
 from dresscapture.session.records import EndReason, RecordingStats
 from dresscapture.session.recover import recover_session
+from dresscapture.session.wire import state_row
 from dresscapture.session.writer import WriterConfig
 from tests.session_files import BACKEND, make_states, open_writer
 
@@ -128,13 +130,29 @@ doubles = st.floats(width=64) | st.sampled_from([0.0, -0.0, 1e-300, float("nan")
 )
 def test_rows_serialize_byte_for_byte_as_each_state_does(seqs, times, grippers, n_arms, seed):
     rng = np.random.default_rng(seed)
-    rows = rng.normal(size=(len(seqs), row_width(n_arms)))
-    rows[:, 0] = np.array(seqs, dtype=np.int64).view(np.float64)
-    rows[:, 1] = times[: len(seqs)]
-    for k in range(n_arms):
-        rows[:, 2 + 38 * k + 37] = grippers[k * 12 : k * 12 + len(seqs)]
+    states = [
+        RobotState(
+            seq,
+            times[i],
+            tuple(
+                ArmState(
+                    q=rng.normal(size=7),
+                    dq=rng.normal(size=7),
+                    tau=rng.normal(size=7),
+                    ee_pose=rng.normal(size=(4, 4)),
+                    gripper_width=grippers[12 * k + i],
+                )
+                for k in range(n_arms)
+            ),
+        )
+        for i, seq in enumerate(seqs)
+    ]
+    rows = np.array([state_row(state) for state in states])
+    assert rows.shape == (len(seqs), row_width(n_arms))
     encoded = wire.encode_state_rows(rows)
-    assert encoded == [wire.encode_robot_state(state_from_row(row)) for row in rows]
+    assert encoded == [wire.encode_robot_state(state) for state in states]
+    for row in rows:  # every value back as it was, NaN payloads included
+        assert state_row(state_from_row(row)).tobytes() == row.tobytes()
 
 
 def test_recorded_rows_serialize_as_the_states_do_in_one_layout_and_across_a_varint_step(tmp_path):
@@ -180,6 +198,33 @@ def test_recovery_takes_every_state_from_the_journal_when_no_chunk_of_states_clo
     report = recover_session(killed, tmp_path / "out.mcap")
     assert report.journal_states == 40
     assert read_session(report.output).arms[1].seq.tolist() == [s.seq for s in states]
+
+
+def _version_1_journal(path, states, capacity):
+    """A journal as version 1 wrote it: each row seq, time, and per arm q, dq, tau, the pose
+    (row-major) and the gripper width, one after the other."""
+    rows = np.zeros((capacity, 2 + 38 * len(states[0].arms)))
+    for i, state in enumerate(states):
+        row = rows[i % capacity]
+        row[0] = np.array([state.seq], dtype=np.int64).view(np.float64)[0]
+        row[1] = state.time
+        for k, arm in enumerate(state.arms):
+            b = 2 + 38 * k
+            row[b : b + 37] = np.concatenate([arm.q, arm.dq, arm.tau, arm.ee_pose.ravel()])
+            row[b + 37] = arm.gripper_width
+    header = struct.pack("<8sIIQQ", b"DCJRNL\0\0", 1, len(states[0].arms), capacity, len(states))
+    path.write_bytes(header.ljust(HEADER_BYTES, b"\0") + rows.tobytes())
+
+
+def test_a_version_1_journal_left_by_a_kill_is_still_recovered(tmp_path):
+    killed, states = _killed_copy(tmp_path, "old", written=100, journaled=130)
+    _version_1_journal(journal_path(killed), states, capacity=64)  # holds the last 64
+    report = recover_session(killed, tmp_path / "out.mcap")
+    assert report.journal_states == 30 and not report.journal_problem
+    session = read_session(report.output)
+    assert session.arms[0].seq.tolist() == [s.seq for s in states]
+    np.testing.assert_array_equal(session.arms[1].ee_pose[-1], states[-1].arms[1].ee_pose)
+    assert session.arms[1].gripper_width[-1] == states[-1].arms[1].gripper_width
 
 
 def test_a_damaged_journal_is_reported_and_the_chunks_are_still_recovered(tmp_path):

@@ -7,9 +7,10 @@ queued for the writer; a full queue drops the cycle and counts it (a full journa
 cycle is written, only not kill-safe until its chunk closes). Other records
 (events, keypoints, garment states) go through :meth:`Handoff.put_op`, are never dropped, and
 wake the writer. The writer thread runs :meth:`Handoff.run_writer`: it wakes once per chunk
-interval, or at once for a record other than a state, writes everything queued (runs of robot
-states in one call) and closes the chunk. It wakes only that often since waking a thread costs
-more than writing a sample; the journal, not the chunk interval, bounds what a kill loses.
+interval, or at once for a record other than a state, writes everything queued (each run of
+journaled states serialized from its journal rows at once) and closes the chunk. It wakes only
+that often since waking a thread costs more than writing a sample; the journal, not the chunk
+interval, bounds what a kill loses.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class _Unjournaled:
 
 _STOP = object()
 
+
 #: Most control cycles per chunk (a chunk interval at 1 kHz holds more, and so does a writer
 #: catching up after falling behind), so chunks stay within what the disk-full reserve covers
 #: (:data:`dresscapture.session.writer._END_RESERVE`: about 130 kB uncompressed each).
@@ -75,6 +77,8 @@ class Handoff:
         self._last_seq: int | None = None
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._journal: StateJournal | None = None
+        self._journaled = 0
+        """Journal rows the writer has written (the queue's states that are in the journal)."""
         self._wake = threading.Event()
 
     @property
@@ -90,6 +94,37 @@ class Handoff:
 
     def offer(self, state: RobotState) -> bool:
         """Count one drained cycle and queue it; False when it was dropped or repeated."""
+        if not self._count(state):
+            return False
+        if self._queue.qsize() >= self.capacity:
+            self.dropped_queue += 1
+            return False
+        self._queue_one(state)
+        return True
+
+    def offer_all(self, states: list[RobotState]) -> None:
+        """:meth:`offer` each drained state, the journal's rows of all of them in one run,
+        timing it (:attr:`journal_cpu`)."""
+        start = time.thread_time()
+        room = self.capacity - self._queue.qsize()
+        taken: list[RobotState] = []
+        for state in states:
+            if self._count(state):
+                if len(taken) < room:
+                    taken.append(state)
+                else:
+                    self.dropped_queue += 1
+        journal = self._journal
+        stored = journal.append_run(taken) if journal is not None else len(taken)
+        put = self._queue.put
+        for state in taken[:stored]:
+            put(state)
+        for state in taken[stored:]:  # a full ring or a state its rows cannot hold
+            self._queue_one(state)
+        self.journal_cpu += time.thread_time() - start
+
+    def _count(self, state: RobotState) -> bool:
+        """Count a drained cycle (and the cycles missing before it); False for a repeat."""
         if self._last_seq is not None:
             step = state.seq - self._last_seq
             if step <= 0:
@@ -100,17 +135,18 @@ class Handoff:
             self.first_time = state.time
         self._last_seq = state.seq
         self.samples += 1
-        if self._queue.qsize() >= self.capacity:
-            self.dropped_queue += 1
-            return False
+        return True
+
+    def _queue_one(self, state: RobotState) -> None:
+        """Append a counted cycle to the journal and queue it."""
         journal = self._journal
         if journal is None:
             self._queue.put(state)
-            return True
+            return
         appended = journal.append(state)
         if appended is Appended.STORED:
             self._queue.put(state)
-            return True
+            return
         if not self.unjournaled:  # once per recording: it says the kill bound no longer holds
             why = (
                 "the writer is held up and the journal is full"
@@ -125,15 +161,6 @@ class Handoff:
             )
         self.unjournaled += 1
         self._queue.put(_Unjournaled(state))
-        return True
-
-    def offer_all(self, states: list[RobotState]) -> None:
-        """:meth:`offer` each drained state, timing it (:attr:`journal_cpu`)."""
-        start = time.thread_time()
-        offer = self.offer
-        for state in states:
-            offer(state)
-        self.journal_cpu += time.thread_time() - start
 
     def put_op(self, func: Callable[[SessionWriter], None]) -> None:
         """Queue a record write and wake the writer (it closes the record into a chunk at
@@ -168,57 +195,14 @@ class Handoff:
         record that is not a state; returns the error that stopped it (a full disk, ...), or
         None."""
         cpu_start = time.thread_time()
-        get = self._queue.get_nowait
-        journal = self._journal
-        journaled = 0  # journal rows taken from the queue (each is written before a flush)
-        deadline = time.monotonic()
-
-        def write(batch: list[RobotState], in_journal: bool) -> None:
-            if in_journal and journal is not None:  # serialized from the rows, all at once
-                writer.write_states(batch, rows=journal.rows(journaled - len(batch), journaled))
-            else:
-                writer.write_states(batch)
-
         try:
             running = True
+            deadline = time.monotonic()
             while running:
-                batch: list[RobotState] = []  # consecutive states, written in one call
-                in_journal = True  # whether the batch's states are the journal's rows
-                pending = 0  # states since the last chunk close
-                try:
-                    while True:
-                        item = get()
-                        kind = type(item)
-                        if kind is RobotState or kind is _Unjournaled:
-                            if (kind is RobotState) is not in_journal:
-                                if batch:
-                                    write(batch, in_journal)
-                                    batch = []
-                                in_journal = not in_journal
-                            if kind is RobotState:
-                                journaled += 1
-                            else:
-                                item = item.state
-                            batch.append(item)
-                            pending += 1
-                            if pending >= CATCH_UP_CHUNK:  # keep chunks small
-                                write(batch, in_journal)
-                                self._close_chunk(writer, journal, journaled)
-                                batch = []
-                                pending = 0
-                        elif kind is _Op:
-                            if batch:  # keep the order of the queue
-                                write(batch, in_journal)
-                                batch = []
-                            item.func(writer)
-                        elif item is _STOP:
-                            running = False
-                            break
-                except queue.Empty:
-                    pass
-                if batch:
-                    write(batch, in_journal)
-                self._close_chunk(writer, journal, journaled)
+                items = self._take_queued()
+                running = _STOP not in items
+                self._write_items(writer, items)
+                self._close_chunk(writer)
                 self.writer_cpu = time.thread_time() - cpu_start
                 now = time.monotonic()
                 deadline = deadline + interval if deadline + interval > now else now + interval
@@ -231,8 +215,55 @@ class Handoff:
             self.writer_cpu = time.thread_time() - cpu_start
         return None
 
-    @staticmethod
-    def _close_chunk(writer: SessionWriter, journal: StateJournal | None, journaled: int) -> None:
+    def _take_queued(self) -> list[Any]:
+        """Everything queued now, up to and including a stop."""
+        get = self._queue.get_nowait
+        items: list[Any] = []
+        try:
+            while True:
+                item = get()
+                items.append(item)
+                if item is _STOP:
+                    break
+        except queue.Empty:
+            pass
+        return items
+
+    def _write_items(self, writer: SessionWriter, items: list[Any]) -> None:
+        """Write queued items in order: each run of journaled states serialized from its rows
+        at once, in chunks of at most :data:`CATCH_UP_CHUNK` states, and each journaled state's
+        slot released once its chunk is closed."""
+        journal = self._journal
+        i, n = 0, len(items)
+        while i < n:
+            item = items[i]
+            kind = type(item)
+            if kind is _Op:
+                item.func(writer)
+                i += 1
+                continue
+            if kind is not RobotState and kind is not _Unjournaled:  # the stop
+                i += 1
+                continue
+            j = i  # the run of states of one kind from i
+            while j < n and type(items[j]) is kind:
+                j += 1
+            run = items[i:j] if kind is RobotState else [u.state for u in items[i:j]]
+            encoded: list[bytes] | None = None
+            if kind is RobotState and journal is not None:
+                encoded = writer.serialize_rows(self._journaled, len(run))
+            for k in range(0, len(run), CATCH_UP_CHUNK):  # keep chunks small
+                writer.write_states(
+                    run[k : k + CATCH_UP_CHUNK],
+                    encoded=None if encoded is None else encoded[k : k + CATCH_UP_CHUNK],
+                )
+                if kind is RobotState:
+                    self._journaled += len(run[k : k + CATCH_UP_CHUNK])
+                if k + CATCH_UP_CHUNK < len(run):
+                    self._close_chunk(writer)
+            i = j
+
+    def _close_chunk(self, writer: SessionWriter) -> None:
         writer.flush()
-        if journal is not None:  # the rows are in the file now: their slots may be reused
-            journal.durable = journaled
+        if self._journal is not None:  # the rows are in the file now: their slots may be reused
+            self._journal.durable = self._journaled

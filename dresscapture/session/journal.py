@@ -16,8 +16,14 @@ Layout (little-endian)::
 
     header, 64 bytes: magic b"DCJRNL\\0\\0", version u32, arms u32, capacity u64,
                       count u64 (rows appended so far), 32 bytes zero
-    rows, capacity x (2 + 38 arms) float64 words: seq (int64 bits), time, then per arm
-                      q (7), dq (7), tau (7), ee_pose (16, row-major), gripper_width
+    rows, capacity x width float64 words (:func:`wire.row_layout`): seq (int64), time
+                      (float64), then the state's ``/robot/state`` message body with its tags
+                      in place, each arm's q, dq, tau, ee_pose (row-major) and gripper_width
+                      copied in between them
+
+Since a row is the message but for its head and the pose's order, the writer serializes a batch
+of rows by slicing a copy of them (:func:`wire.encode_state_rows`). Version 1 journals (rows of
+seq, time and per arm the 38 values, nothing between them) still read.
 
 Row ``n`` (counting from 0) is in slot ``n % capacity``. A row is written before ``count``
 says it exists, so a kill in the middle of a row leaves it uncounted. The writer says which rows
@@ -30,6 +36,7 @@ fault while writing into the mapping. The writer deletes it when it closes the s
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import errno
 import mmap
@@ -37,26 +44,32 @@ import os
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from dresscapture.errors import SessionError
 from dresscapture.robots.base import ArmState, RobotState
+from dresscapture.session.wire import row_layout, row_width, state_from_row, state_row, store_state
+
+__all__ = [
+    "Appended",
+    "JournalRows",
+    "StateJournal",
+    "journal_path",
+    "read_journal",
+    "row_width",
+    "state_from_row",
+]
 
 MAGIC = b"DCJRNL\0\0"
-VERSION = 1
+VERSION = 2
 HEADER_BYTES = 64
-HEAD_WORDS = 2
-"""seq and time."""
-ARM_WORDS = 38
-"""q, dq, tau (7 each), ee_pose (16), gripper_width."""
 _HEADER = struct.Struct("<8sIIQQ")
 _COUNT_AT = 24
 _COUNT = struct.Struct("<Q").pack_into
-_SEQ_TIME = struct.Struct("<qd").pack_into
-_DOUBLE = struct.Struct("<d").pack_into
 _FLOAT64 = np.dtype("<f8")
+#: Version 1 rows: seq and time, then per arm q, dq, tau (7 each), ee_pose (16), gripper_width.
+_V1_HEAD, _V1_ARM = 2, 38
 _NO_FALLOCATE = (errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL)  # a file system without it
 _POPULATE = getattr(mmap, "MAP_POPULATE", 0)
 _MISFIT = (ValueError, TypeError, IndexError, BufferError, AttributeError, struct.error)
@@ -65,11 +78,6 @@ _MISFIT = (ValueError, TypeError, IndexError, BufferError, AttributeError, struc
 def journal_path(session_path: Path) -> Path:
     """Where the journal of the session file ``session_path`` is: ``<name>.mcap.journal``."""
     return session_path.with_name(session_path.name + ".journal")
-
-
-def row_width(n_arms: int) -> int:
-    """Float64 words per row."""
-    return HEAD_WORDS + ARM_WORDS * n_arms
 
 
 class Appended(enum.Enum):
@@ -92,7 +100,8 @@ class StateJournal:
         self.path = path
         self.n_arms = n_arms
         self.capacity = capacity
-        self.width = row_width(n_arms)
+        self._layout = layout = row_layout(n_arms)  # ValueError for more than 8 arms
+        self.width = layout.width
         self._row_bytes = 8 * self.width
         size = HEADER_BYTES + capacity * self._row_bytes
         fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
@@ -115,6 +124,7 @@ class StateJournal:
         self._rows = np.frombuffer(self._map, dtype=_FLOAT64, offset=HEADER_BYTES).reshape(
             capacity, self.width
         )
+        self._rows.view(np.uint8)[:] = np.frombuffer(layout.template, dtype=np.uint8)
         self.count = 0
         """Rows appended (by the capture thread)."""
         self.durable = 0
@@ -127,30 +137,34 @@ class StateJournal:
         count = self.count
         if count - self.durable >= self.capacity:
             return Appended.FULL
-        arms = state.arms
-        if len(arms) != self.n_arms:
-            return Appended.MISFIT
-        mm: Any = self._map  # numpy's arrays are buffers (its stubs do not say so to mmap's)
-        base = HEADER_BYTES + (count % self.capacity) * self._row_bytes
-        at = base + 8 * HEAD_WORDS
-        f64 = _FLOAT64
         try:
-            for arm in arms:
-                q, dq, tau, pose = arm.q, arm.dq, arm.tau, arm.ee_pose
-                if not (f64 is q.dtype is dq.dtype is tau.dtype is pose.dtype):
-                    return Appended.MISFIT
-                mm[at : at + 56] = q  # a wrong size raises: the slice's length is fixed
-                mm[at + 56 : at + 112] = dq
-                mm[at + 112 : at + 168] = tau
-                mm[at + 168 : at + 296] = pose  # C-contiguous 4 x 4 only
-                _DOUBLE(mm, at + 296, arm.gripper_width)
-                at += 8 * ARM_WORDS
-            _SEQ_TIME(mm, base, state.seq, state.time)
+            store_state(self._map, HEADER_BYTES + (count % self.capacity) * self._row_bytes,
+                        state, self._layout)  # fmt: skip
         except _MISFIT:
             return Appended.MISFIT
         self.count = count + 1
-        _COUNT(mm, _COUNT_AT, count + 1)
+        _COUNT(self._map, _COUNT_AT, count + 1)
         return Appended.STORED
+
+    def append_run(self, states: list[RobotState]) -> int:
+        """Copy control cycles into the ring in order, up to the first one :meth:`append` would
+        not store; returns how many were stored."""
+        count, capacity, size = self.count, self.capacity, self._row_bytes
+        room = capacity - (count - self.durable)
+        mm, layout = self._map, self._layout
+        stored = 0
+        try:
+            for state in states:
+                if stored == room:
+                    break
+                store_state(mm, HEADER_BYTES + (count + stored) % capacity * size, state, layout)
+                stored += 1
+        except _MISFIT:
+            pass
+        if stored:
+            self.count = count + stored
+            _COUNT(mm, _COUNT_AT, count + stored)
+        return stored
 
     # -- the writer thread ---------------------------------------------------------------------
 
@@ -167,7 +181,8 @@ class StateJournal:
     def close(self, *, delete: bool) -> None:
         """Unmap the journal; ``delete`` removes the file (the session file holds every row)."""
         self._rows = np.empty((0, self.width))
-        self._map.close()
+        with contextlib.suppress(BufferError):  # a view of the rows is still alive: the
+            self._map.close()  # mapping goes with the last view
         if delete:
             self.path.unlink(missing_ok=True)
 
@@ -197,24 +212,29 @@ def read_journal(path: Path) -> JournalRows:
     if len(data) < HEADER_BYTES or data[:8] != MAGIC:
         raise SessionError(f"{path} is not a dresscapture state journal")
     _, version, n_arms, capacity, count = _HEADER.unpack_from(data, 0)
-    if version != VERSION:
-        raise SessionError(f"{path} is a journal of version {version}; this reads {VERSION}")
-    width = row_width(n_arms)
+    if version not in (1, VERSION):
+        raise SessionError(f"{path} is a journal of version {version}; this reads 1 and {VERSION}")
+    try:
+        width = row_width(n_arms) if version == VERSION else _V1_HEAD + _V1_ARM * n_arms
+    except ValueError as error:
+        raise SessionError(f"{path} is not a readable journal: {error}") from error
     if capacity < 1 or len(data) < HEADER_BYTES + capacity * width * 8:
         raise SessionError(f"{path} is cut short: its header promises {capacity} rows")
     ring = np.frombuffer(data, dtype=_FLOAT64, offset=HEADER_BYTES, count=capacity * width)
     ring = ring.reshape(capacity, width)
     held = min(count, capacity)
     order = (np.arange(count - held, count) % capacity) if held else np.zeros(0, dtype=int)
-    return JournalRows(n_arms=n_arms, rows=ring[order].copy())
+    rows = ring[order].copy()
+    if version == 1:
+        rows = np.array([state_row(_v1_state(row)) for row in rows]).reshape(-1, row_width(n_arms))
+    return JournalRows(n_arms=n_arms, rows=rows)
 
 
-def state_from_row(row: np.ndarray) -> RobotState:
-    """The :class:`RobotState` a journal row holds (its arrays are copies)."""
-    n_arms = (row.shape[0] - HEAD_WORDS) // ARM_WORDS
+def _v1_state(row: np.ndarray) -> RobotState:
+    """The state a version 1 row holds."""
     arms = []
-    for k in range(n_arms):
-        b = HEAD_WORDS + ARM_WORDS * k
+    for k in range((row.shape[0] - _V1_HEAD) // _V1_ARM):
+        b = _V1_HEAD + _V1_ARM * k
         arms.append(
             ArmState(
                 q=row[b : b + 7].copy(),

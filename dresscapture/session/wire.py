@@ -21,8 +21,10 @@ Wire layout of ``RobotState`` (field numbers of :mod:`dresscapture.session.schem
         31 <8 bytes>          gripper_width, left out when +0.0
 
 Arrays of another shape or dtype fall back to the reference encoder, so the result is always
-what protobuf would write. :func:`encode_state_rows` writes the same bytes for many states at
-once from the rows of the state journal (:mod:`dresscapture.session.journal`).
+what protobuf would write. The rows of the state journal (:mod:`dresscapture.session.journal`)
+are laid out here (:func:`row_layout`): each row is the message itself, with the tags in place,
+so the capture thread only copies arrays into it and :func:`encode_state_rows` writes the same
+bytes for many states at once by slicing.
 
 Also here: the pieces the Foxglove view is serialized from (:func:`encode_doubles` for
 ``Vector3``, ``Quaternion`` and ``SphericalState``, :func:`message_field`, :func:`timestamp`).
@@ -30,18 +32,23 @@ Also here: the pieces the Foxglove view is serialized from (:func:`encode_double
 
 from __future__ import annotations
 
+import functools
+import mmap
 import struct
 from collections.abc import Sequence
+from dataclasses import dataclass
 from itertools import chain
 from typing import Any
 
 import numpy as np
 
-from dresscapture.robots.base import RobotState
+from dresscapture.robots.base import ArmState, RobotState
 from dresscapture.session import messages
-from dresscapture.session.journal import state_from_row
 
 _DOUBLE = struct.Struct("<d").pack
+_DOUBLE_INTO = struct.Struct("<d").pack_into
+_SEQ_TIME = struct.Struct("<qd")
+_SEQ_TIME_INTO = _SEQ_TIME.pack_into
 _FLOAT64 = np.dtype("<f8")
 _ZERO = bytes(8)
 _TAG_DQ = b"\x1a\x38"
@@ -164,86 +171,189 @@ def timestamp(time_ns: int) -> bytes:
     )
 
 
-# -- robot states from journal rows, many at once ----------------------------------------------
+# -- robot states as journal rows, many at once -----------------------------------------------
 
-#: Byte offsets in a row (see :mod:`dresscapture.session.journal`): the head is seq and time,
-#: then per arm q, dq, tau (56 bytes each), the pose (128, row-major) and the gripper width.
-_ROW_HEAD = 16
-_ROW_ARM = 8 * 38
+#: Where a row's message body starts, in bytes. Before it: the seq (int64) and time (float64)
+#: as numbers, and room for the message's head (``08 varint(seq) 11 <time>``, at most 20 bytes),
+#: which :func:`encode_state_rows` puts there.
+_BODY = 40
+_HEAD_MAX = 20
+#: Byte offsets from an arm's ``q`` to its other fields in a row: its tags sit between them.
+_AT_DQ, _AT_TAU, _AT_POSE, _AT_GRIPPER = 58, 116, 175, 304
+_ARM_TAIL = 312
+"""Bytes of an arm in a row after its head: the three arrays with their tags, the pose's tag and
+128 bytes, the gripper width's tag and 8 bytes."""
+
+
+@dataclass(frozen=True)
+class RowLayout:
+    """Where a journal row of ``n_arms`` holds what.
+
+    A row is the state's ``/robot/state`` message as it is written when every field is present,
+    laid out so that the capture thread only copies arrays into it: the body starts at byte
+    ``_BODY`` with each arm's tags already in place (:attr:`template`), and the pose is stored
+    as the state holds it, row-major (the message's is column-major: the encoder transposes
+    it). The seq and the time are kept as numbers in the row's first 16 bytes.
+    """
+
+    n_arms: int
+    width: int
+    """float64 words per row."""
+    q: tuple[int, ...]
+    """Byte offset of each arm's ``q``; its ``dq``, ``tau``, pose and gripper width follow at
+    58, 116, 175 and 304 bytes after it."""
+    end: int
+    """Byte offset where the message ends."""
+    template: bytes
+    """One row with the tags in place and every value zero."""
+
+
+def _arm_head(index: int) -> bytes:
+    return _ARM_HEADS[index][1]  # the ArmState with a gripper width
+
+
+@functools.cache
+def row_layout(n_arms: int) -> RowLayout:
+    """The row layout for ``n_arms`` (1 to 8)."""
+    if not 1 <= n_arms <= len(_PREFIXES):
+        raise ValueError(f"journal rows hold 1 to {len(_PREFIXES)} arms, not {n_arms}")
+    template = bytearray(_BODY)
+    offsets = []
+    for k in range(n_arms):
+        template += _arm_head(k)
+        offsets.append(len(template))
+        arm = bytearray(_ARM_TAIL)
+        arm[56:58], arm[114:116], arm[172:175] = _TAG_DQ, _TAG_TAU, _TAG_POSE
+        arm[303] = 0x31
+        template += arm
+    end = len(template)
+    width = -(-end // 8)
+    template += bytes(8 * width - end)
+    return RowLayout(n_arms, width, tuple(offsets), end, bytes(template))
+
+
+@functools.cache
+def _layout_of_width(width: int) -> RowLayout:
+    for n_arms in range(1, len(_PREFIXES) + 1):
+        if row_layout(n_arms).width == width:
+            return row_layout(n_arms)
+    raise ValueError(f"no journal row layout is {width} words wide")
+
+
+def row_width(n_arms: int) -> int:
+    """float64 words per journal row of ``n_arms``."""
+    return row_layout(n_arms).width
+
+
+def store_state(buffer: Any, base: int, state: RobotState, layout: RowLayout) -> None:
+    """Copy ``state``'s values into the row at byte ``base`` of ``buffer`` (which holds the
+    layout's template there). Raises ValueError, TypeError, BufferError, ... for a state the row
+    cannot hold (another arm count, arrays of another size or dtype or not C-contiguous, a seq
+    beyond int64); what of the row was written then is not a state."""
+    arms = state.arms
+    if len(arms) != layout.n_arms:
+        raise ValueError(f"a state of {len(arms)} arms in rows of {layout.n_arms}")
+    f64 = _FLOAT64
+    for arm, offset in zip(arms, layout.q):  # noqa: B905 - the lengths are checked
+        at = base + offset
+        q, dq, tau, pose = arm.q, arm.dq, arm.tau, arm.ee_pose
+        if not (f64 is q.dtype is dq.dtype is tau.dtype is pose.dtype):
+            raise TypeError("arrays of another dtype than float64")
+        buffer[at : at + 56] = q  # a wrong size raises: the slice's length is fixed
+        buffer[at + 58 : at + 114] = dq
+        buffer[at + 116 : at + 172] = tau
+        buffer[at + 175 : at + 303] = pose  # C-contiguous 4 x 4 only
+        _DOUBLE_INTO(buffer, at + 304, arm.gripper_width)
+    _SEQ_TIME_INTO(buffer, base, state.seq, state.time)
+
+
+def state_row(state: RobotState) -> np.ndarray:
+    """``state`` as one journal row, float64 words (raises as :func:`store_state`)."""
+    layout = row_layout(len(state.arms))
+    with mmap.mmap(-1, len(layout.template)) as buffer:  # takes any buffer, as the journal's
+        buffer[:] = layout.template
+        store_state(buffer, 0, state, layout)
+        return np.frombuffer(buffer[:], dtype=_FLOAT64).copy()
+
+
+def state_from_row(row: np.ndarray) -> RobotState:
+    """The :class:`RobotState` a journal row holds (its arrays are copies)."""
+    layout = _layout_of_width(row.shape[0])
+    data = np.ascontiguousarray(row, dtype=_FLOAT64).tobytes()
+
+    def doubles(offset: int, count: int) -> np.ndarray:
+        return np.frombuffer(data, dtype=_FLOAT64, count=count, offset=offset).copy()
+
+    arms = tuple(
+        ArmState(
+            q=doubles(at, 7),
+            dq=doubles(at + _AT_DQ, 7),
+            tau=doubles(at + _AT_TAU, 7),
+            ee_pose=doubles(at + _AT_POSE, 16).reshape(4, 4),
+            gripper_width=float(doubles(at + _AT_GRIPPER, 1)[0]),
+        )
+        for at in layout.q
+    )
+    seq, time = _SEQ_TIME.unpack_from(data, 0)
+    return RobotState(seq=seq, time=time, arms=arms)
+
+
+def _int64_at(raw: np.ndarray, offset: int) -> np.ndarray:
+    """The 8 bytes at ``offset`` of every row of ``raw`` (n, bytes) as int64."""
+    return raw[:, offset : offset + 8].copy().view(np.int64)[:, 0]
 
 
 def encode_state_rows(rows: np.ndarray) -> list[bytes]:
     """``/robot/state`` messages of journal rows, byte for byte :func:`encode_robot_state`'s.
 
-    ``rows`` is an (n, 2 + 38 arms) float64 array of the journal's layout. Rows whose messages
-    share one layout (every field present, a seq of the same varint length) are put together
-    with a few numpy copies for all of them at once; the others (seq 0, a zero time or gripper
-    width, more than 8 arms) go through :func:`encode_robot_state` one by one.
+    ``rows`` is an (n, width) float64 array of :func:`row_layout`'s rows. Rows whose message
+    has every field (a seq above 0, a time and gripper widths other than +0.0) are the message
+    already, but for its head and the pose's order: both are put in place in a copy of all the
+    rows at once, and each message is a slice of it. The others go through
+    :func:`encode_robot_state` one by one.
     """
     n = rows.shape[0]
-    n_arms = (rows.shape[1] - 2) // 38
     if n == 0:
         return []
-    bits = rows.view(np.int64)
-    seq = bits[:, 0]
-    regular = (seq > 0) & (bits[:, 1] != 0)
-    for k in range(n_arms):
-        regular &= bits[:, 2 + 38 * k + 37] != 0
-    if n_arms > len(_PREFIXES):
-        regular[:] = False
-    lengths = np.ones(n, dtype=np.int64)
+    layout = _layout_of_width(rows.shape[1])
+    size = 8 * layout.width
+    raw = np.ascontiguousarray(rows, dtype=_FLOAT64).view(np.uint8).reshape(n, size).copy()
+    seq = _int64_at(raw, 0)
+    regular = (seq > 0) & (_int64_at(raw, 8) != 0)
+    for at in layout.q:
+        regular &= _int64_at(raw, at + _AT_GRIPPER) != 0
+        pose = raw[:, at + _AT_POSE : at + _AT_POSE + 128].copy().view(_FLOAT64)
+        column_major = pose.reshape(n, 4, 4).transpose(0, 2, 1).reshape(n, 16)
+        raw[:, at + _AT_POSE : at + _AT_POSE + 128] = column_major.view(np.uint8)
+    lengths = np.ones(n, dtype=np.int64)  # of seq's varint
     for shift in range(7, 63, 7):
         lengths += seq >= (1 << shift)
-    kinds = np.where(regular, lengths, 0)
-    first_kind = int(kinds[0])
-    if first_kind and bool(np.all(kinds == first_kind)):  # the usual case: one layout
-        return _encode_layout(rows, first_kind, n_arms)
-    out: list[bytes] = [b""] * n
-    for kind in np.unique(kinds).tolist():
-        index = np.flatnonzero(kinds == kind)
-        if kind:
-            for i, data in zip(
-                index.tolist(), _encode_layout(rows[index], kind, n_arms), strict=True
-            ):
-                out[i] = data
-        else:
-            for i in index.tolist():
-                out[i] = encode_robot_state(state_from_row(rows[i]))
+    time_bytes = raw[:, 8:16]
+    if bool(regular.all()) and bool((lengths == lengths[0]).all()):  # the usual case
+        _put_heads(raw, seq, time_bytes.copy(), int(lengths[0]))
+    else:
+        for length in np.unique(lengths[regular]).tolist():
+            index = np.flatnonzero(regular & (lengths == length))
+            part = raw[index]
+            _put_heads(part, seq[index], time_bytes[index].copy(), length)
+            raw[index] = part
+    data = raw.tobytes()
+    starts = (np.arange(n) * size + (_BODY - 10) - lengths).tolist()
+    ends = (np.arange(n) * size + layout.end).tolist()
+    out = [data[a:b] for a, b in zip(starts, ends, strict=True)]
+    if not regular.all():
+        for i in np.flatnonzero(~regular).tolist():
+            out[i] = encode_robot_state(state_from_row(rows[i]))
     return out
 
 
-def _encode_layout(rows: np.ndarray, seq_length: int, n_arms: int) -> list[bytes]:
-    """Rows with every field present and a seq varint of ``seq_length`` bytes."""
-    n = rows.shape[0]
-    rows = np.ascontiguousarray(rows)
-    raw = rows.view(np.uint8).reshape(n, -1)
-    head = 1 + seq_length + 9  # 08 varint(seq) 11 <time>
-    arm_heads = [_ARM_HEADS[k][1] for k in range(n_arms)]
-    size = head + sum(len(h) + 3 * 58 - 2 + 3 + 128 + 9 for h in arm_heads)
-    out = np.zeros((n, size), dtype=np.uint8)
-    out[:, 0] = 0x08
-    seq = rows[:, 0].view(np.int64)
-    for j in range(seq_length):
-        more = 0x80 if j < seq_length - 1 else 0
-        out[:, 1 + j] = ((seq >> (7 * j)) & 0x7F) | more
-    out[:, 1 + seq_length] = 0x11
-    out[:, 2 + seq_length : head] = raw[:, 8:16]
-    at = head
-    for k, arm_head in enumerate(arm_heads):
-        src = _ROW_HEAD + _ROW_ARM * k
-        for tag, offset in ((arm_head, 0), (_TAG_DQ, 56), (_TAG_TAU, 112)):
-            out[:, at : at + len(tag)] = np.frombuffer(tag, dtype=np.uint8)
-            at += len(tag)
-            out[:, at : at + 56] = raw[:, src + offset : src + offset + 56]
-            at += 56
-        out[:, at : at + 3] = np.frombuffer(_TAG_POSE, dtype=np.uint8)
-        at += 3
-        word = 2 + 38 * k + 21
-        pose = rows[:, word : word + 16].reshape(n, 4, 4).transpose(0, 2, 1)
-        out[:, at : at + 128] = np.ascontiguousarray(pose).view(np.uint8).reshape(n, 128)
-        at += 128
-        out[:, at] = 0x31
-        out[:, at + 1 : at + 9] = raw[:, src + 296 : src + 304]
-        at += 9
-    data = out.tobytes()
-    return [data[i : i + size] for i in range(0, n * size, size)]
+def _put_heads(raw: np.ndarray, seq: np.ndarray, time_bytes: np.ndarray, length: int) -> None:
+    """``08 varint(seq) 11 <time>`` ending at the body, in rows whose seq varints are
+    ``length`` bytes."""
+    at = _BODY - 10 - length
+    raw[:, at] = 0x08
+    for j in range(length):
+        more = 0x80 if j < length - 1 else 0
+        raw[:, at + 1 + j] = ((seq >> (7 * j)) & 0x7F) | more
+    raw[:, _BODY - 9] = 0x11
+    raw[:, _BODY - 8 : _BODY] = time_bytes

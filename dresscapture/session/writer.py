@@ -32,8 +32,10 @@ import errno
 import logging
 import math
 import os
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from itertools import repeat
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -334,59 +336,78 @@ class SessionWriter:
 
     def write_state(self, state: RobotState) -> None:
         """One control cycle of both arms (and, decimated, its Foxglove view)."""
-        self._guard(self._write_states, (state,), ())
+        self._guard(self._write_states, (state,), None)
 
     def write_states(
-        self, states: Sequence[RobotState], *, rows: Sequence[np.ndarray] = ()
+        self, states: Sequence[RobotState], *, encoded: Sequence[bytes] | None = None
     ) -> None:
-        """Consecutive control cycles, in order (the recorder's hot path). ``rows``: the same
-        states as journal rows (:meth:`StateJournal.rows`), serialized from them all at once
-        (:func:`wire.encode_state_rows`) with the Rust writer."""
-        self._guard(self._write_states, states, rows)
+        """Consecutive control cycles, in order (the recorder's hot path). ``encoded``: the same
+        states already serialized (the recorder's, from journal rows all at once:
+        :func:`wire.encode_state_rows`)."""
+        self._guard(self._write_states, states, encoded)
 
-    def _write_states(self, states: Sequence[RobotState], rows: Sequence[np.ndarray]) -> None:
-        if not states:
+    def serialize_rows(self, start: int, n: int) -> list[bytes] | None:
+        """The ``/robot/state`` messages of journal rows ``start`` to ``start + n``, serialized
+        at once (:func:`wire.encode_state_rows`), for :meth:`write_states`; None with the
+        reference engine, which serializes each state with protobuf's classes as the writer
+        before did. No view of the mapping outlives the call (the journal is unmapped at
+        close)."""
+        journal = self.journal
+        if journal is None or self.config.engine is not Engine.FOXGLOVE:
+            return None
+        return [
+            data
+            for block in journal.rows(start, start + n)
+            for data in wire.encode_state_rows(block)
+        ]
+
+    def _write_states(self, states: Sequence[RobotState], encoded: Sequence[bytes] | None) -> None:
+        n = len(states)
+        if not n:
             return
-        log = self._loggers[sc.ROBOT_STATE]
-        live = self._live_loggers.get(sc.ROBOT_STATE)
-        if rows and self.config.engine is Engine.FOXGLOVE:
-            encoded = [data for block in rows for data in wire.encode_state_rows(block)]
-        else:
+        if encoded is None:
             encode = self._encode_state
             encoded = [encode(state) for state in states]
-        view = self._view
-        due = view.next_due
+        elif len(encoded) != n:
+            raise ValueError(f"{len(encoded)} messages for {n} states")
+        times = [state.time for state in states]
         unix_ns, origin_s = self.origin.unix_ns, self.origin.backend_time
+        offsets = np.round((np.array(times) - origin_s) * 1e9)  # ClockOrigin.log_time
+        log_times = (offsets.astype(np.int64) + unix_ns).tolist()
+        if self.last_time is None:
+            self.first_time = self.last_time = times[0]
+        gaps = np.diff(np.array([self.last_time, *times]))
+        gaps = gaps[~np.isnan(gaps)]
+        if gaps.size:
+            self.max_gap = max(self.max_gap, float(gaps.max()))
+        log = self._loggers[sc.ROBOT_STATE]
+        live = self._live_loggers.get(sc.ROBOT_STATE)
+        view = self._view
         chunk_size = self.config.chunk_size
-        last, max_gap = self.last_time, self.max_gap
-        if last is None:
-            self.first_time = last = states[0].time
-        open_bytes = self._open_bytes
-        written = 0  # states not counted in self.samples yet
-        for state, data in zip(states, encoded, strict=True):
-            t = state.time
-            log_time = unix_ns + round((t - origin_s) * 1e9)  # ClockOrigin.log_time
-            log(data, log_time, None)
+        start = 0
+        while start < n:
+            # up to the next state the Foxglove view is due at, or that fills the chunk
+            due = view.next_due
+            stop, size = start, self._open_bytes
+            while stop < n and times[stop] < due and size < chunk_size:
+                size += len(encoded[stop])
+                stop += 1
+            if stop == start:  # this state itself: the view is due at it, or the chunk is full
+                stop, size = start + 1, size + len(encoded[start])
+            part, part_times = encoded[start:stop], log_times[start:stop]
+            deque(map(log, part, part_times, repeat(None)), maxlen=0)  # one call per state
             if live is not None:
-                live(data, log_time, None)
-            if t - last > max_gap:
-                max_gap = t - last
-            last = t
-            written += 1
-            open_bytes += len(data)
-            if t >= due:
-                self._open_bytes = open_bytes
-                for topic, view_data in view.messages(state, log_time):
-                    self._put(topic, log_time, view_data)
-                open_bytes, due = self._open_bytes, view.next_due
-            if open_bytes >= chunk_size:
-                self.samples += written
-                self.last_time, self.max_gap, self._open_bytes = last, max_gap, open_bytes
-                written = 0
+                deque(map(live, part, part_times, repeat(None)), maxlen=0)
+            self.samples += stop - start
+            self.last_time = times[stop - 1]
+            self._open_bytes = size
+            last = stop - 1
+            if times[last] >= due:
+                for topic, view_data in view.messages(states[last], log_times[last]):
+                    self._put(topic, log_times[last], view_data)
+            if self._open_bytes >= chunk_size:
                 self.flush()
-                open_bytes = self._open_bytes
-        self.samples += written
-        self.last_time, self.max_gap, self._open_bytes = last, max_gap, open_bytes
+            start = stop
         if self._sink.failure is not None:  # a write inside a log call (which reports nothing)
             raise self._sink.failure
 
