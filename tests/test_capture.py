@@ -445,6 +445,35 @@ def test_cycles_a_held_up_writer_leaves_outside_the_full_journal_are_still_writt
     assert read_session(writer.path).arms[0].seq.tolist() == [s.seq for s in states]
 
 
+def test_a_cycle_without_a_time_is_left_out_with_a_warning_and_the_rest_is_written(
+    tmp_path, caplog
+):
+    from dresscapture.capture.handoff import Handoff
+    from dresscapture.session.journal import StateJournal
+
+    states = make_states(30, seed=3, start_seq=1)
+    s = states[10]
+    states[10] = type(s)(s.seq, float("nan"), s.arms)  # a backend's clock gave no time
+    writer = SessionWriter(
+        tmp_path / "nan.mcap",
+        session_id="nan",
+        trial=TRIAL,
+        backend=BACKEND,
+        origin=ClockOrigin(backend_time=0.0, unix_ns=time.time_ns()),
+    )
+    handoff = Handoff(capacity=1000)
+    handoff.attach(StateJournal(tmp_path / "nan.journal", n_arms=2, capacity=100))
+    with caplog.at_level(logging.WARNING):
+        handoff.offer_all(states)
+    assert f"backend cycle {s.seq} has the time nan; ignored" in caplog.text
+    handoff.close()
+    assert handoff.run_writer(writer, interval=1.0) is None
+    writer.close(handoff.stats(writer, EndReason.COMPLETED, ""))
+    kept = [x.seq for x in states if x is not states[10]]
+    assert read_session(writer.path).arms[0].seq.tolist() == kept
+    assert handoff.missing_cycles == 1  # the cycle after it counts the one left out
+
+
 def test_an_update_without_new_samples_keeps_the_arms_in_its_shapes():
     # The live feed also publishes when the capture thread brought nothing since the last
     # update (a busy machine): consumers index arms, so the shapes keep them.

@@ -10,6 +10,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 from scipy.spatial.transform import Rotation
 
+from dresscapture.errors import SessionError
 from dresscapture.robots.base import GarmentState, TimedPath
 from dresscapture.session import schemas as sc
 from dresscapture.session import sink
@@ -201,6 +202,61 @@ def test_chunks_closed_by_size_inside_a_batch_keep_every_count(tmp_path):
         summary = make_reader(stream).get_summary()
     assert summary is not None and len(summary.chunk_indexes) >= 40
     assert read_session(path).arms[0].seq.tolist() == [s.seq for s in states]
+
+
+def _messages_and_chunks(path):
+    """Every message (topic, log time, data) and the first log time of each chunk."""
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None
+        messages = [(c.topic, m.log_time, m.data) for _, c, m in reader.iter_messages()]
+    return messages, sorted(index.message_start_time for index in summary.chunk_indexes)
+
+
+@pytest.mark.parametrize("clock", ["steady", "a step back", "a repeated time"])
+def test_a_batch_writes_what_one_state_at_a_time_writes_view_and_chunk_closes_included(
+    tmp_path, clock
+):
+    states = make_states(600, seed=4)
+    if clock != "steady":  # the batch is then not in time order, or has a zero step
+        s = states[300]
+        time = s.time - 0.05 if clock == "a step back" else states[299].time
+        states[300] = type(s)(s.seq, time, s.arms)
+    files = {}
+    for way in ("one at a time", "batches"):
+        path = tmp_path / f"{way}.mcap"
+        config = WriterConfig(chunk_size=20_000)  # a chunk closed by size every ~30 states
+        writer = open_writer(path, config=config, created_ns=10**18)
+        writer.write_keypoints(keypoints(), 0.0)  # the view's /spherical at 100 Hz, /tf at 20
+        if way == "batches":
+            for start in (0, 250, 251, 420):
+                writer.write_states(states[start : {0: 250, 250: 251, 251: 420}.get(start, 600)])
+        else:
+            for state in states:
+                writer.write_state(state)
+        assert writer.samples == 600
+        files[way] = (writer.max_gap, writer.first_time)
+        writer.close(RecordingStats(EndReason.COMPLETED, "", 600, 0, 0, 0.001, 0.6, 0.0))
+        files[way] += _messages_and_chunks(path)
+    one, batched = files["one at a time"], files["batches"]
+    assert batched[0] == one[0] and batched[1] == one[1]  # max gap, first time
+    topics = {topic for topic, _, _ in one[2]}
+    assert {"/robot/state", "/spherical", "/tf"} <= topics
+    assert batched[2] == one[2]  # the same messages, in the same order
+    assert batched[3] == one[3] and len(one[3]) > 15  # chunks closed at the same states
+
+
+def test_a_state_without_a_time_is_a_clear_error_and_the_states_before_it_stay(tmp_path):
+    states = make_states(20)
+    s = states[12]
+    states[12] = type(s)(s.seq, float("nan"), s.arms)
+    writer = open_writer(tmp_path / "s.mcap")
+    writer.write_states(states[:10])
+    with pytest.raises(SessionError, match="cycle 12 has the time nan"):
+        writer.write_states(states[10:])
+    writer.close(RecordingStats(EndReason.COMPLETED, "", 10, 0, 0, 0.001, 0.01, 0.0))
+    assert read_session(tmp_path / "s.mcap").arms[0].seq.tolist() == list(range(10))
 
 
 def test_close_twice_is_safe_and_writing_after_close_is_refused(tmp_path):

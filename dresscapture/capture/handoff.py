@@ -16,6 +16,7 @@ interval, bounds what a kill loses.
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import threading
 import time
@@ -124,7 +125,11 @@ class Handoff:
         self.journal_cpu += time.thread_time() - start
 
     def _count(self, state: RobotState) -> bool:
-        """Count a drained cycle (and the cycles missing before it); False for a repeat."""
+        """Count a drained cycle (and the cycles missing before it); False for a repeat or a
+        cycle without a time."""
+        if not math.isfinite(state.time):
+            _log.warning("backend cycle %d has the time %s; ignored", state.seq, state.time)
+            return False
         if self._last_seq is not None:
             step = state.seq - self._last_seq
             if step <= 0:

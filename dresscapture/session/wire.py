@@ -332,8 +332,10 @@ def encode_state_rows(rows: np.ndarray) -> list[bytes]:
     if bool(regular.all()) and bool((lengths == lengths[0]).all()):  # the usual case
         _put_heads(raw, seq, time_bytes.copy(), int(lengths[0]))
     else:
-        for length in np.unique(lengths[regular]).tolist():
-            index = np.flatnonzero(regular & (lengths == length))
+        for length in range(int(lengths.min()), int(lengths.max()) + 1):  # (np.unique's
+            index = np.flatnonzero(regular & (lengths == length))  # first call costs 40 ms)
+            if not index.size:
+                continue
             part = raw[index]
             _put_heads(part, seq[index], time_bytes[index].copy(), length)
             raw[index] = part

@@ -32,10 +32,11 @@ import errno
 import logging
 import math
 import os
+from bisect import bisect_left
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
-from itertools import repeat
+from itertools import accumulate, repeat
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -373,35 +374,46 @@ class SessionWriter:
         times = [state.time for state in states]
         unix_ns, origin_s = self.origin.unix_ns, self.origin.backend_time
         offsets = np.round((np.array(times) - origin_s) * 1e9)  # ClockOrigin.log_time
+        if not np.isfinite(offsets).all():
+            bad = states[int(np.flatnonzero(~np.isfinite(offsets))[0])]
+            raise SessionError(
+                f"cycle {bad.seq} has the time {bad.time}: the robot's clock gave no time to "
+                "log it at; the file keeps every cycle before it"
+            )
         log_times = (offsets.astype(np.int64) + unix_ns).tolist()
         if self.last_time is None:
             self.first_time = self.last_time = times[0]
-        gaps = np.diff(np.array([self.last_time, *times]))
-        gaps = gaps[~np.isnan(gaps)]
-        if gaps.size:
-            self.max_gap = max(self.max_gap, float(gaps.max()))
+        steps = np.diff(np.array([self.last_time, *times]))
+        known = steps[~np.isnan(steps)]
+        if known.size:
+            self.max_gap = max(self.max_gap, float(known.max()))
+        ordered = known.size == n and bool((steps[1:] >= 0).all())  # bisect finds due points
+        ends = list(accumulate(map(len, encoded), initial=0))  # message bytes before state i
         log = self._loggers[sc.ROBOT_STATE]
         live = self._live_loggers.get(sc.ROBOT_STATE)
         view = self._view
         chunk_size = self.config.chunk_size
         start = 0
         while start < n:
-            # up to the next state the Foxglove view is due at, or that fills the chunk
+            # up to and including the next state the Foxglove view is due at, or that fills
+            # the chunk
             due = view.next_due
-            stop, size = start, self._open_bytes
-            while stop < n and times[stop] < due and size < chunk_size:
-                size += len(encoded[stop])
-                stop += 1
-            if stop == start:  # this state itself: the view is due at it, or the chunk is full
-                stop, size = start + 1, size + len(encoded[start])
+            room = chunk_size - self._open_bytes + ends[start]
+            if ordered:
+                last = min(bisect_left(times, due, start), bisect_left(ends, room) - 1, n - 1)
+            else:
+                last = start
+                while last < n - 1 and not times[last] >= due and ends[last + 1] < room:
+                    last += 1
+            last = max(last, start)
+            stop = last + 1
             part, part_times = encoded[start:stop], log_times[start:stop]
             deque(map(log, part, part_times, repeat(None)), maxlen=0)  # one call per state
             if live is not None:
                 deque(map(live, part, part_times, repeat(None)), maxlen=0)
             self.samples += stop - start
-            self.last_time = times[stop - 1]
-            self._open_bytes = size
-            last = stop - 1
+            self.last_time = times[last]
+            self._open_bytes += ends[stop] - ends[start]
             if times[last] >= due:
                 for topic, view_data in view.messages(states[last], log_times[last]):
                     self._put(topic, log_times[last], view_data)
