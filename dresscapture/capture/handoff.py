@@ -1,6 +1,6 @@
 """The bounded hand-off from the capture thread to the writer thread, with its accounting.
 
-The capture thread :meth:`Handoff.offer` s every control cycle it drains: cycles missing from
+The capture thread :meth:`Handoff.offer_all` s the control cycles it drains: cycles missing from
 the backend (gaps in ``seq``) are counted, the cycle is appended to the recording's state
 journal (:mod:`dresscapture.session.journal`), where a killed process cannot lose it, and
 queued for the writer; a full queue drops the cycle and counts it (a full journal does not: the
@@ -93,28 +93,34 @@ class Handoff:
 
     # -- capture side ------------------------------------------------------------------------
 
-    def offer(self, state: RobotState) -> bool:
-        """Count one drained cycle and queue it; False when it was dropped or repeated."""
-        if not self._count(state):
-            return False
-        if self._queue.qsize() >= self.capacity:
-            self.dropped_queue += 1
-            return False
-        self._queue_one(state)
-        return True
-
     def offer_all(self, states: list[RobotState]) -> None:
-        """:meth:`offer` each drained state, the journal's rows of all of them in one run,
-        timing it (:attr:`journal_cpu`)."""
+        """Count each drained cycle (and the cycles missing before it; a repeat or a cycle
+        without a time is left out with a warning), queue it, or drop and count it when the
+        queue is full; the journal's rows of all of them in one run. Timed
+        (:attr:`journal_cpu`)."""
         start = time.thread_time()
         room = self.capacity - self._queue.qsize()
         taken: list[RobotState] = []
-        for state in states:
-            if self._count(state):
-                if len(taken) < room:
-                    taken.append(state)
-                else:
-                    self.dropped_queue += 1
+        last_seq = self._last_seq
+        for state in states:  # inline: this runs every control cycle
+            if not math.isfinite(state.time):
+                _log.warning("backend cycle %d has the time %s; ignored", state.seq, state.time)
+                continue
+            if last_seq is not None:
+                step = state.seq - last_seq
+                if step <= 0:
+                    _log.warning("backend repeated cycle %d; ignored", state.seq)
+                    continue
+                self.missing_cycles += step - 1
+            else:
+                self.first_time = state.time
+            last_seq = state.seq
+            self.samples += 1
+            if len(taken) < room:
+                taken.append(state)
+            else:
+                self.dropped_queue += 1
+        self._last_seq = last_seq
         journal = self._journal
         stored = journal.append_run(taken) if journal is not None else len(taken)
         put = self._queue.put
@@ -123,24 +129,6 @@ class Handoff:
         for state in taken[stored:]:  # a full ring or a state its rows cannot hold
             self._queue_one(state)
         self.journal_cpu += time.thread_time() - start
-
-    def _count(self, state: RobotState) -> bool:
-        """Count a drained cycle (and the cycles missing before it); False for a repeat or a
-        cycle without a time."""
-        if not math.isfinite(state.time):
-            _log.warning("backend cycle %d has the time %s; ignored", state.seq, state.time)
-            return False
-        if self._last_seq is not None:
-            step = state.seq - self._last_seq
-            if step <= 0:
-                _log.warning("backend repeated cycle %d; ignored", state.seq)
-                return False
-            self.missing_cycles += step - 1
-        else:
-            self.first_time = state.time
-        self._last_seq = state.seq
-        self.samples += 1
-        return True
 
     def _queue_one(self, state: RobotState) -> None:
         """Append a counted cycle to the journal and queue it."""

@@ -49,7 +49,7 @@ import numpy as np
 
 from dresscapture.errors import SessionError
 from dresscapture.robots.base import ArmState, RobotState
-from dresscapture.session.wire import row_layout, row_width, state_from_row, state_row, store_state
+from dresscapture.session.wire import row_layout, row_width, state_from_row, state_row, store_states
 
 __all__ = [
     "Appended",
@@ -72,7 +72,6 @@ _FLOAT64 = np.dtype("<f8")
 _V1_HEAD, _V1_ARM = 2, 38
 _NO_FALLOCATE = (errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL)  # a file system without it
 _POPULATE = getattr(mmap, "MAP_POPULATE", 0)
-_MISFIT = (ValueError, TypeError, IndexError, BufferError, AttributeError, struct.error)
 
 
 def journal_path(session_path: Path) -> Path:
@@ -134,36 +133,20 @@ class StateJournal:
 
     def append(self, state: RobotState) -> Appended:
         """Copy one control cycle into the ring."""
-        count = self.count
-        if count - self.durable >= self.capacity:
+        if self.count - self.durable >= self.capacity:
             return Appended.FULL
-        try:
-            store_state(self._map, HEADER_BYTES + (count % self.capacity) * self._row_bytes,
-                        state, self._layout)  # fmt: skip
-        except _MISFIT:
-            return Appended.MISFIT
-        self.count = count + 1
-        _COUNT(self._map, _COUNT_AT, count + 1)
-        return Appended.STORED
+        return Appended.STORED if self.append_run([state]) else Appended.MISFIT
 
     def append_run(self, states: list[RobotState]) -> int:
         """Copy control cycles into the ring in order, up to the first one :meth:`append` would
         not store; returns how many were stored."""
         count, capacity, size = self.count, self.capacity, self._row_bytes
-        room = capacity - (count - self.durable)
-        mm, layout = self._map, self._layout
-        stored = 0
-        try:
-            for state in states:
-                if stored == room:
-                    break
-                store_state(mm, HEADER_BYTES + (count + stored) % capacity * size, state, layout)
-                stored += 1
-        except _MISFIT:
-            pass
+        room = min(len(states), capacity - (count - self.durable))
+        bases = [HEADER_BYTES + (count + i) % capacity * size for i in range(room)]
+        stored = store_states(self._map, states, bases, self._layout)
         if stored:
             self.count = count + stored
-            _COUNT(mm, _COUNT_AT, count + stored)
+            _COUNT(self._map, _COUNT_AT, count + stored)
         return stored
 
     # -- the writer thread ---------------------------------------------------------------------

@@ -35,7 +35,7 @@ from __future__ import annotations
 import functools
 import mmap
 import struct
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from itertools import chain
 from typing import Any
@@ -245,34 +245,51 @@ def row_width(n_arms: int) -> int:
     return row_layout(n_arms).width
 
 
-def store_state(buffer: Any, base: int, state: RobotState, layout: RowLayout) -> None:
-    """Copy ``state``'s values into the row at byte ``base`` of ``buffer`` (which holds the
-    layout's template there). Raises ValueError, TypeError, BufferError, ... for a state the row
-    cannot hold (another arm count, arrays of another size or dtype or not C-contiguous, a seq
-    beyond int64); what of the row was written then is not a state."""
-    arms = state.arms
-    if len(arms) != layout.n_arms:
-        raise ValueError(f"a state of {len(arms)} arms in rows of {layout.n_arms}")
+#: What copying a state a row cannot hold raises (arrays of another size or not C-contiguous,
+#: not arrays, a seq beyond int64).
+_MISFIT = (ValueError, TypeError, IndexError, BufferError, AttributeError, struct.error)
+
+
+def store_states(
+    buffer: Any, states: Sequence[RobotState], bases: Iterable[int], layout: RowLayout
+) -> int:
+    """Copy each state's values into the row at the next byte offset of ``bases`` in
+    ``buffer`` (rows holding the layout's template), in order, up to the first state a row
+    cannot hold (what of its row was written then is not a state); returns how many were
+    copied."""
     f64 = _FLOAT64
-    for arm, offset in zip(arms, layout.q):  # noqa: B905 - the lengths are checked
-        at = base + offset
-        q, dq, tau, pose = arm.q, arm.dq, arm.tau, arm.ee_pose
-        if not (f64 is q.dtype is dq.dtype is tau.dtype is pose.dtype):
-            raise TypeError("arrays of another dtype than float64")
-        buffer[at : at + 56] = q  # a wrong size raises: the slice's length is fixed
-        buffer[at + 58 : at + 114] = dq
-        buffer[at + 116 : at + 172] = tau
-        buffer[at + 175 : at + 303] = pose  # C-contiguous 4 x 4 only
-        _DOUBLE_INTO(buffer, at + 304, arm.gripper_width)
-    _SEQ_TIME_INTO(buffer, base, state.seq, state.time)
+    n_arms = layout.n_arms
+    stored = 0
+    try:
+        for state, base in zip(states, bases):  # noqa: B905 - bases may be longer
+            arms = state.arms
+            if len(arms) != n_arms:
+                break
+            for arm, offset in zip(arms, layout.q):  # noqa: B905 - the lengths are checked
+                at = base + offset
+                q, dq, tau, pose = arm.q, arm.dq, arm.tau, arm.ee_pose
+                if not (f64 is q.dtype is dq.dtype is tau.dtype is pose.dtype):
+                    return stored
+                buffer[at : at + 56] = q  # a wrong size raises: the slice's length is fixed
+                buffer[at + 58 : at + 114] = dq
+                buffer[at + 116 : at + 172] = tau
+                buffer[at + 175 : at + 303] = pose  # C-contiguous 4 x 4 only
+                _DOUBLE_INTO(buffer, at + 304, arm.gripper_width)
+            _SEQ_TIME_INTO(buffer, base, state.seq, state.time)
+            stored += 1
+    except _MISFIT:
+        pass
+    return stored
 
 
 def state_row(state: RobotState) -> np.ndarray:
-    """``state`` as one journal row, float64 words (raises as :func:`store_state`)."""
+    """``state`` as one journal row, float64 words. Raises ValueError for a state a row cannot
+    hold (see :func:`store_states`)."""
     layout = row_layout(len(state.arms))
     with mmap.mmap(-1, len(layout.template)) as buffer:  # takes any buffer, as the journal's
         buffer[:] = layout.template
-        store_state(buffer, 0, state, layout)
+        if not store_states(buffer, [state], [0], layout):
+            raise ValueError(f"a journal row cannot hold the state of cycle {state.seq}")
         return np.frombuffer(buffer[:], dtype=_FLOAT64).copy()
 
 
