@@ -179,10 +179,10 @@ def _feed_thread(live: LivePlot, stop: threading.Event) -> threading.Thread:
 
 def bench_recording(app: QtWidgets.QApplication, seconds: float) -> None:
     from dresscapture.capture.twin import Phase
-    from dresscapture.robots.sim import SimBackend, SimConfig
     from dresscapture.session.keypoints import KeypointSet
     from dresscapture.session.records import Garment, TrialInfo
     from dresscapture.session.store import SessionStore
+    from dresscapture.sim.backend import SimBackend, SimConfig
     from ui.backends import expert_procedure, prepare_demonstration, renderer_for
     from ui.pages.record.record_page import RecordPage
 

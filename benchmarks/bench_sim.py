@@ -20,7 +20,7 @@ from typing import Any
 import mujoco
 
 from dresscapture.robots.base import Gripper
-from dresscapture.robots.sim import SimBackend, SimConfig
+from dresscapture.sim.backend import SimBackend, SimConfig
 from dresscapture.sim.expert import DressingExpert, ExpertStyle, run_driver
 from dresscapture.sim.render import Renderer
 from dresscapture.sim.scene import TIMESTEP, build_scene

@@ -27,7 +27,7 @@ import numpy as np
 
 from benchmarks.bench_sim import grasped_twin
 from dresscapture.metrics import dressing_effectiveness
-from dresscapture.robots.sim import SimConfig
+from dresscapture.sim.backend import SimConfig
 from dresscapture.sim.expert import DressingExpert, ExpertStyle
 from dresscapture.sim.garment import GarmentSpec
 from dresscapture.sim.scene import TIMESTEP

@@ -21,8 +21,8 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from dresscapture.robots.base import Mode
-from dresscapture.robots.sim import SimBackend, SimConfig
 from dresscapture.sim import physical
+from dresscapture.sim.backend import SimBackend, SimConfig
 from dresscapture.sim.control import ImpedanceGains
 from dresscapture.sim.expert import DressingExpert, ExpertStyle, run_driver
 from dresscapture.sim.garment import GarmentSpec

@@ -58,9 +58,9 @@ def test_a_whole_twin_demonstration_is_recorded_and_measured(tmp_path, capsys):
 def _twin_recording(tmp_path, keypoints=None):
     from dresscapture.capture import Recorder
     from dresscapture.robots.base import Mode
-    from dresscapture.robots.sim import SimBackend, SimConfig
     from dresscapture.session.records import Garment, TrialInfo
     from dresscapture.session.store import SessionStore
+    from dresscapture.sim.backend import SimBackend, SimConfig
 
     robot = SimBackend(SimConfig.posture(135.0, realtime=False, seed=0))
     robot.connect()

@@ -9,7 +9,7 @@ import pytest
 
 from dresscapture.errors import BackendError, NotConnectedError
 from dresscapture.robots.base import Gripper, Mode, TimedPath
-from dresscapture.robots.sim import SimBackend, SimConfig
+from dresscapture.sim.backend import SimBackend, SimConfig
 from dresscapture.sim.scene import TIMESTEP
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dresscapture.geometry import DressingFrame
-from dresscapture.robots.sim import SimConfig
+from dresscapture.sim.backend import SimConfig
 from dresscapture.sim.expert import ExpertStyle, centre_path
 from dresscapture.sim.subject import SubjectArm
 from dresscapture.sim.trial import record_expert_demo

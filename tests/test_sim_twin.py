@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from dresscapture.robots.base import Gripper, Mode
-from dresscapture.robots.sim import SimBackend, SimConfig
+from dresscapture.sim.backend import SimBackend, SimConfig
 from dresscapture.sim.expert import DressingExpert, ExpertStyle, run_driver
 from dresscapture.sim.garment import GarmentSpec, circumference, encircles
 from dresscapture.sim.scene import TIMESTEP, SceneConfig, build_scene

@@ -12,12 +12,12 @@ from dresscapture.capture import Recorder
 from dresscapture.capture.twin import Phase, record_twin_demonstration
 from dresscapture.metrics import as_percent
 from dresscapture.robots.base import Mode
-from dresscapture.robots.sim import SimBackend, SimConfig
 from dresscapture.session.annotations import load_annotation
 from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.reader import read_session
 from dresscapture.session.records import Garment, TrialInfo
 from dresscapture.session.store import SessionStore
+from dresscapture.sim.backend import SimBackend, SimConfig
 from ui.app import make_application
 from ui.backends import BackendChoice
 from ui.main_window import AppConfig, MainWindow

@@ -10,10 +10,10 @@ from PySide6 import QtCore, QtGui
 from dresscapture.metrics import as_percent
 from dresscapture.policy import BimanualPolicy
 from dresscapture.robots.base import Mode
-from dresscapture.robots.sim import SimBackend, SimConfig
 from dresscapture.session.reader import read_session
 from dresscapture.session.records import EndReason, Garment, TrialInfo
 from dresscapture.session.store import SessionStore
+from dresscapture.sim.backend import SimBackend, SimConfig
 from dresscapture.synthetic import synthetic_demonstrations
 from ui import style
 from ui.pages.replay.replay_panel import ReplayPanel

@@ -63,7 +63,7 @@ def make_backend(choice: BackendChoice) -> Backend:
 
         return SyntheticBackend(SyntheticConfig(seed=choice.seed))
     if choice.kind == "sim":
-        from dresscapture.robots.sim import SimBackend, SimConfig
+        from dresscapture.sim.backend import SimBackend, SimConfig
 
         config = SimConfig.posture(
             choice.psi_deg, choice.garment, realtime=choice.realtime, seed=choice.seed

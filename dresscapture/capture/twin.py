@@ -23,11 +23,11 @@ from dresscapture.capture.recorder import Recorder
 from dresscapture.errors import BackendError
 from dresscapture.metrics import as_percent
 from dresscapture.robots.base import Driver, FloatArray, Gripper, RobotState, arm_label
-from dresscapture.robots.sim import SimBackend
 from dresscapture.session.annotations import update_annotation
 from dresscapture.session.keypoints import KEYPOINT_NAMES
 from dresscapture.session.live import CaptureState
 from dresscapture.session.records import EventKind
+from dresscapture.sim.backend import SimBackend
 from dresscapture.sim.expert import Approach, DressingExpert, ExpertStyle, TouchKeypoints
 from dresscapture.sim.trial import SETTLE, Keypoints, outcome
 

@@ -280,7 +280,7 @@ def _synthetic(args: argparse.Namespace, seed: int) -> tuple[Backend, TrialInfo,
 def _twin(args: argparse.Namespace, seed: int) -> tuple[Backend, TrialInfo, _Procedure]:
     try:
         from dresscapture.capture.twin import record_twin_demonstration
-        from dresscapture.robots.sim import SimBackend, SimConfig
+        from dresscapture.sim.backend import SimBackend, SimConfig
         from dresscapture.sim.trial import twin_trial
     except ImportError as error:
         raise BackendError(

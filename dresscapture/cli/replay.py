@@ -51,7 +51,7 @@ from dresscapture.session.store import SessionStore, resolve_store
 
 if TYPE_CHECKING:
     from dresscapture.policy import BimanualPolicy, GeneratedPath
-    from dresscapture.robots.sim import SimBackend
+    from dresscapture.sim.backend import SimBackend
     from dresscapture.sim.trial import Keypoints
 
 
@@ -119,7 +119,7 @@ def _check_arguments(args: argparse.Namespace) -> None:
         )
     if args.backend == "sim":
         if args.psi is not None:
-            from dresscapture.robots.sim import SimConfig
+            from dresscapture.sim.backend import SimConfig
 
             SimConfig.posture(args.psi, args.garment)  # the twin's range of elbow angles
         return
@@ -208,7 +208,7 @@ def _replay_twin(
     args: argparse.Namespace, policy: BimanualPolicy, store: SessionStore | None
 ) -> int:
     """On a fresh twin: touch the keypoints (or take ``--keypoints``), grasp, plan, run, measure."""
-    from dresscapture.robots.sim import SimBackend, SimConfig
+    from dresscapture.sim.backend import SimBackend, SimConfig
     from dresscapture.sim.trial import replay_on_twin, twin_trial
 
     # Default: the middle of the elbow angles the policy was trained on.
@@ -262,7 +262,7 @@ def _replan_twin(
     ``store`` as a replay session when given."""
     import dataclasses
 
-    from dresscapture.robots.sim import SimBackend, SimConfig
+    from dresscapture.sim.backend import SimBackend, SimConfig
     from dresscapture.sim.replanning import replan_on_twin
     from dresscapture.sim.scene import TIMESTEP
     from dresscapture.sim.trial import twin_trial

@@ -211,6 +211,7 @@ def _validate(args: argparse.Namespace, ask: Ask | None = None) -> int:
     Enter prompts. Exit status 1 when any check failed."""
     import datetime as dt
 
+    from dresscapture.replay.validation_run import ValidationSettings, run_checks
     from dresscapture.robots.franka.messages import libfranka_version
     from dresscapture.robots.franka.validation_report import (
         PairArm,
@@ -218,7 +219,6 @@ def _validate(args: argparse.Namespace, ask: Ask | None = None) -> int:
         reports_folder,
         write_report,
     )
-    from dresscapture.robots.franka.validation_run import ValidationSettings, run_checks
 
     settings = ValidationSettings(
         seconds=args.seconds,

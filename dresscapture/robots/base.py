@@ -1,6 +1,6 @@
 """The one backend protocol every robot backend implements.
 
-A backend is the pair of arms the tool works with: the MuJoCo twin (``robots.sim``), the real
+A backend is the pair of arms the tool works with: the MuJoCo twin (``sim.backend``), the real
 FR3 pair (``robots.franka``) or the synthetic motion source the recording tests use
 (``robots.synthetic``). Everything above the driver — the recording loop, keypoint capture,
 replay with its safety checks, the app — talks to this protocol only.

@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from dresscapture.errors import DresscaptureError
 from dresscapture.geometry import DressingFrame
 from dresscapture.policy import BimanualPolicy, Demonstration, PostureOutOfRangeWarning
-from dresscapture.robots.sim import SimConfig
+from dresscapture.sim.backend import SimConfig
 from dresscapture.sim.control import ImpedanceGains
 from dresscapture.sim.paper import (
     CONDITIONS,

@@ -33,10 +33,10 @@ from dresscapture.replay import DEFAULT_SPEED_CAP
 from dresscapture.replay.recording import ReplayRecording
 from dresscapture.replay.watch import EndReason
 from dresscapture.robots.base import RobotState, TimedPath
-from dresscapture.robots.sim import SimBackend
 from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.records import TrialInfo
 from dresscapture.session.store import SessionStore
+from dresscapture.sim.backend import SimBackend
 from dresscapture.sim.expert import Approach, run_driver
 from dresscapture.sim.trial import (
     SETTLE,

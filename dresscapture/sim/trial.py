@@ -33,10 +33,10 @@ from dresscapture.replay import (
 )
 from dresscapture.replay.recording import run_recorded
 from dresscapture.robots.base import Gripper, Mode, RobotState, arm_label
-from dresscapture.robots.sim import SimBackend, SimConfig
 from dresscapture.session.keypoints import KeypointSet
 from dresscapture.session.records import Garment, GarmentKind, Subject, TrialInfo
 from dresscapture.session.store import SessionStore
+from dresscapture.sim.backend import SimBackend, SimConfig
 from dresscapture.sim.expert import (
     Approach,
     DressingExpert,

@@ -1,6 +1,6 @@
 """The twin's simulation core: the scene, both arms' controllers and grippers, one step at a time.
 
-Single-threaded and deterministic — :class:`dresscapture.robots.sim.SimBackend` runs it on its
+Single-threaded and deterministic — :class:`dresscapture.sim.backend.SimBackend` runs it on its
 physics thread; tests and benchmarks may step it directly. One :meth:`Twin.step` is one control
 cycle (:data:`dresscapture.sim.scene.TIMESTEP`).
 

@@ -70,7 +70,7 @@ def demo_tasks(seed: int, count: int | None, subject: SubjectArm | None = None) 
 
 def record(params: dict[str, Any], inputs: list[TaskResult]) -> tuple[dict[str, Any], bytes]:
     """Task: record one expert demonstration on a fresh twin."""
-    from dresscapture.robots.sim import SimConfig
+    from dresscapture.sim.backend import SimConfig
     from dresscapture.sim.garment import GarmentSpec
     from dresscapture.sim.trial import record_expert_demo
 

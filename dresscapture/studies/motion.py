@@ -150,7 +150,7 @@ def trial(params: dict[str, Any], inputs: list[TaskResult]) -> tuple[dict[str, A
 
     from dresscapture.policy import BimanualPolicy
     from dresscapture.replanning import TruePoseSource
-    from dresscapture.robots.sim import SimBackend, SimConfig
+    from dresscapture.sim.backend import SimBackend, SimConfig
     from dresscapture.sim.garment import GarmentSpec
     from dresscapture.sim.replanning import replan_on_twin
     from dresscapture.sim.scene import TIMESTEP

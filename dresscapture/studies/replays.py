@@ -87,7 +87,7 @@ def train(params: dict[str, Any], inputs: list[TaskResult]) -> tuple[dict[str, A
 def replay(params: dict[str, Any], inputs: list[TaskResult]) -> tuple[dict[str, Any], bytes]:
     """Task: replay the trained policy of ``inputs[0]`` on a fresh twin, and measure."""
     from dresscapture.learning.paths import PolicyWarning
-    from dresscapture.robots.sim import SimConfig
+    from dresscapture.sim.backend import SimConfig
     from dresscapture.sim.garment import GarmentSpec
     from dresscapture.sim.subject import SubjectArm
     from dresscapture.sim.trial import Keypoints, run_path_trial

@@ -1,8 +1,8 @@
 """What ``dresscapture robot validate`` judges: each check's measurements against its limits.
 
-Five checks, run on the real pair before a session (``validation_run`` drives the arms; this
-module only decides, from the states they delivered, so that every decision is tested without
-hardware):
+Five checks, run on the real pair before a session (:mod:`dresscapture.replay.validation_run`
+drives the arms; this module only decides, from the states they delivered, so that every
+decision is tested without hardware):
 
 * **communication** — both arms hold for some seconds; per arm the share of control cycles
   whose state reached the readers, the longest run of missed ones, and the robot's
