@@ -418,22 +418,29 @@ def test_an_event_is_written_to_the_file_at_once_not_at_the_chunk_interval(tmp_p
     assert sum(b"operator note" in data for data in events) == 1
 
 
-def test_cycles_a_held_up_writer_leaves_outside_the_full_journal_are_still_written(
-    tmp_path, caplog
-):
+def _writer_and_handoff(tmp_path, name, journal_rows):
+    """A session writer and a hand-off with a journal of ``journal_rows``, driven by hand (no
+    recorder threads)."""
     from dresscapture.capture.handoff import Handoff
     from dresscapture.session.journal import StateJournal
 
-    states = make_states(50, seed=9, start_seq=1)
     writer = SessionWriter(
-        tmp_path / "held.mcap",
-        session_id="held",
+        tmp_path / f"{name}.mcap",
+        session_id=name,
         trial=TRIAL,
         backend=BACKEND,
         origin=ClockOrigin(backend_time=0.0, unix_ns=time.time_ns()),
     )
     handoff = Handoff(capacity=1000)
-    handoff.attach(StateJournal(tmp_path / "held.journal", n_arms=2, capacity=20))
+    handoff.attach(StateJournal(tmp_path / f"{name}.journal", n_arms=2, capacity=journal_rows))
+    return writer, handoff
+
+
+def test_cycles_a_held_up_writer_leaves_outside_the_full_journal_are_still_written(
+    tmp_path, caplog
+):
+    states = make_states(50, seed=9, start_seq=1)
+    writer, handoff = _writer_and_handoff(tmp_path, "held", journal_rows=20)
     with caplog.at_level(logging.WARNING):
         handoff.offer_all(states)  # the writer is not running: the journal fills after 20
     assert caplog.text.count("not in the state journal") == 1
@@ -448,21 +455,10 @@ def test_cycles_a_held_up_writer_leaves_outside_the_full_journal_are_still_writt
 def test_a_cycle_without_a_time_is_left_out_with_a_warning_and_the_rest_is_written(
     tmp_path, caplog
 ):
-    from dresscapture.capture.handoff import Handoff
-    from dresscapture.session.journal import StateJournal
-
     states = make_states(30, seed=3, start_seq=1)
     s = states[10]
     states[10] = type(s)(s.seq, float("nan"), s.arms)  # a backend's clock gave no time
-    writer = SessionWriter(
-        tmp_path / "nan.mcap",
-        session_id="nan",
-        trial=TRIAL,
-        backend=BACKEND,
-        origin=ClockOrigin(backend_time=0.0, unix_ns=time.time_ns()),
-    )
-    handoff = Handoff(capacity=1000)
-    handoff.attach(StateJournal(tmp_path / "nan.journal", n_arms=2, capacity=100))
+    writer, handoff = _writer_and_handoff(tmp_path, "nan", journal_rows=100)
     with caplog.at_level(logging.WARNING):
         handoff.offer_all(states)
     assert f"backend cycle {s.seq} has the time nan; ignored" in caplog.text

@@ -226,7 +226,6 @@ class Handoff:
         """Write queued items in order: each run of journaled states serialized from its rows
         at once, in chunks of at most :data:`CATCH_UP_CHUNK` states, and each journaled state's
         slot released once its chunk is closed."""
-        journal = self._journal
         i, n = 0, len(items)
         while i < n:
             item = items[i]
@@ -241,17 +240,16 @@ class Handoff:
             j = i  # the run of states of one kind from i
             while j < n and type(items[j]) is kind:
                 j += 1
-            run = items[i:j] if kind is RobotState else [u.state for u in items[i:j]]
-            encoded: list[bytes] | None = None
-            if kind is RobotState and journal is not None:
-                encoded = writer.serialize_rows(self._journaled, len(run))
+            journaled = kind is RobotState
+            run = items[i:j] if journaled else [u.state for u in items[i:j]]
+            encoded = writer.serialize_rows(self._journaled, len(run)) if journaled else None
             for k in range(0, len(run), CATCH_UP_CHUNK):  # keep chunks small
+                part = run[k : k + CATCH_UP_CHUNK]
                 writer.write_states(
-                    run[k : k + CATCH_UP_CHUNK],
-                    encoded=None if encoded is None else encoded[k : k + CATCH_UP_CHUNK],
+                    part, encoded=None if encoded is None else encoded[k : k + CATCH_UP_CHUNK]
                 )
-                if kind is RobotState:
-                    self._journaled += len(run[k : k + CATCH_UP_CHUNK])
+                if journaled:
+                    self._journaled += len(part)
                 if k + CATCH_UP_CHUNK < len(run):
                     self._close_chunk(writer)
             i = j

@@ -177,7 +177,6 @@ def timestamp(time_ns: int) -> bytes:
 #: as numbers, and room for the message's head (``08 varint(seq) 11 <time>``, at most 20 bytes),
 #: which :func:`encode_state_rows` puts there.
 _BODY = 40
-_HEAD_MAX = 20
 #: Byte offsets from an arm's ``q`` to its other fields in a row: its tags sit between them.
 _AT_DQ, _AT_TAU, _AT_POSE, _AT_GRIPPER = 58, 116, 175, 304
 _ARM_TAIL = 312
@@ -208,10 +207,6 @@ class RowLayout:
     """One row with the tags in place and every value zero."""
 
 
-def _arm_head(index: int) -> bytes:
-    return _ARM_HEADS[index][1]  # the ArmState with a gripper width
-
-
 @functools.cache
 def row_layout(n_arms: int) -> RowLayout:
     """The row layout for ``n_arms`` (1 to 8)."""
@@ -220,7 +215,7 @@ def row_layout(n_arms: int) -> RowLayout:
     template = bytearray(_BODY)
     offsets = []
     for k in range(n_arms):
-        template += _arm_head(k)
+        template += _ARM_HEADS[k][1]  # the ArmState with a gripper width
         offsets.append(len(template))
         arm = bytearray(_ARM_TAIL)
         arm[56:58], arm[114:116], arm[172:175] = _TAG_DQ, _TAG_TAU, _TAG_POSE
